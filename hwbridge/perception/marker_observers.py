@@ -149,14 +149,14 @@ class MarkerObservationModel:
     (``docs/behaviours_p1.md``).
     """
 
-    along0_m: float = 0.013
-    along_per_m2: float = 0.0043
+    along0_m: float = 0.0169
+    along_per_m2: float = 0.0044
     across0_m: float = 0.0
-    across_per_m2: float = 0.0166
+    across_per_m2: float = 0.0145
     theta0_rad: float = 0.0
-    theta_per_m: float = math.radians(0.94)
+    theta_per_m: float = math.radians(0.79)
     reference_focal_px: float = 554.0
-    p_detect: float = 0.975
+    p_detect: float = 0.979
     min_side_px: float = 12.0
     margin_px: float = 1.0
     max_incidence_rad: float = math.radians(70.0)
