@@ -96,3 +96,66 @@ def test_non_finite_sources_are_ignored() -> None:
     obs = SoundObserver()
     out = obs.observe(frame(0.0, (math.nan, 90.0), (0.2, math.nan), (0.4, 35.0)))
     assert [o.bearing_rad for o in out] == [pytest.approx(0.4)]
+
+
+# -- the linear array's front/back mirror ---------------------------------------------------
+
+
+def test_a_source_behind_the_kinect_gives_both_candidates() -> None:
+    """Our MUSIC reports a talker at 150 deg (behind) at her front image, 30 deg; the
+    observation carries both candidates: 30 deg and its mirror about the array's y axis."""
+    obs = SoundObserver()
+    (o,) = obs.observe(frame(0.0, (math.radians(30.0), 50.0)), Pose2D())
+    assert o.bearing_rad == pytest.approx(math.radians(30.0))
+    assert o.mirror_rad == pytest.approx(math.radians(150.0))
+    assert o.candidates_rad == pytest.approx((math.radians(30.0), math.radians(150.0)))
+    assert o.refuted_rad == ()
+    # the seed's Kalman-filter path: the reported azimuth only
+    (r,) = SoundObserver(SoundParams(mirror="reported")).observe(frame(0.0, (0.5, 50.0)))
+    assert r.mirror_rad is None
+    # an array that is not linear has no mirror; near the axis the two are one direction
+    (c,) = SoundObserver(SoundParams(array_axis_rad=None)).observe(frame(0.0, (0.5, 50.0)))
+    assert c.mirror_rad is None
+    (e,) = SoundObserver().observe(frame(0.0, (math.radians(85.0), 50.0)))
+    assert e.mirror_rad is None
+
+
+def test_a_turn_resolves_a_source_behind() -> None:
+    """A talker stays at odometry-frame 150 deg. Heading 0: heard at 30 deg (image) or 150.
+    After a 30 deg turn she is at 120 deg robot frame, reported at her image 60 deg: the
+    candidates are 60 and 120 deg, i.e. 90 and 150 deg in the odometry frame; 150 deg is in
+    both observations, so she is at 120 deg (robot frame) and the images are refuted."""
+    obs = SoundObserver()
+    (o1,) = obs.observe(frame(0.0, (math.radians(30.0), 50.0)), Pose2D(0.0, 0.0, 0.0))
+    assert o1.mirror_rad is not None
+    (o2,) = obs.observe(frame(1.0, (math.radians(60.0), 50.0)), Pose2D(0.0, 0.0, math.radians(30)))
+    assert o2.mirror_rad is None
+    assert o2.bearing_rad == pytest.approx(math.radians(120.0))
+    # refuted (robot frame): this frame's image (60 deg) and the first one's (30 deg odometry
+    # frame = 0 deg now)
+    assert sorted(o2.refuted_rad) == pytest.approx([0.0, math.radians(60.0)], abs=1e-9)
+    # remembered: heard again without turning further, she is still resolved
+    (o3,) = obs.observe(frame(2.0, (math.radians(60.0), 50.0)), Pose2D(0.0, 0.0, math.radians(30)))
+    assert o3.mirror_rad is None and o3.bearing_rad == pytest.approx(math.radians(120.0))
+    # and the latch holds her (not her image) fixed in the world while the robot turns
+    (o4,) = obs.observe(frame(2.5), Pose2D(0.0, 0.0, math.radians(50)))
+    assert o4.latched and o4.bearing_rad == pytest.approx(math.radians(100.0))
+
+
+def test_a_source_in_front_resolves_to_the_front() -> None:
+    obs = SoundObserver()
+    obs.observe(frame(0.0, (math.radians(20.0), 50.0)), Pose2D(0.0, 0.0, 0.0))
+    (o,) = obs.observe(frame(0.5, (math.radians(0.0), 50.0)), Pose2D(0.0, 0.0, math.radians(20)))
+    assert o.mirror_rad is None and o.bearing_rad == pytest.approx(0.0)
+
+
+def test_without_a_turn_nothing_resolves_and_memory_expires() -> None:
+    obs = SoundObserver(SoundParams(resolve_memory_s=3.0))
+    for t in (0.0, 0.5, 1.0):  # standing still: both candidates every time
+        (o,) = obs.observe(frame(t, (0.5, 50.0)), Pose2D())
+        assert o.mirror_rad is not None
+    # a 30 deg turn 4 s later: the old observations are forgotten, still ambiguous
+    (o,) = obs.observe(frame(5.0, (0.5, 50.0)), Pose2D(0.0, 0.0, math.radians(30)))
+    assert o.mirror_rad is not None
+    with pytest.raises(InvalidCommand):
+        SoundParams(mirror="guess")  # type: ignore[arg-type]
