@@ -159,6 +159,11 @@ class TargetHold:
         self.target = None
         self._last_pose = None
 
+    def release(self) -> None:
+        """Drop the held target (the evidence it was accepted on was retracted); the next
+        :meth:`update` picks the best cell afresh."""
+        self.target = None
+
     def update(
         self, stamp_s: float, fused: FloatArray, robot_pose: Pose2D | Odometry | None = None
     ) -> Target | None:

@@ -7,12 +7,21 @@ cone); the grids are fused and :class:`~hwbridge.perception.fusion.TargetHold` p
 target. Detection is not part of it (run :mod:`~hwbridge.perception.legs`,
 :mod:`~hwbridge.perception.torso`, :mod:`~hwbridge.perception.sound` at their own rates and
 pass their latest outputs).
+
+**Sound mirrors** (a linear array, :mod:`hwbridge.perception.sound`): an observation still
+ambiguous (``SoundBearing.mirror_rad``) feeds the sound bank both candidates, so the sound
+grid holds a cone at each; the other modalities decide between them in the fusion (a person
+there, with legs or torso, or nobody). When an observation resolves the ambiguity (the
+robot turned), the sound tracks on the directions it refuted are dropped at once (not after
+the bank's missed cycles), and a held target on a refuted direction is released, so the
+hold does not keep the robot on evidence that has been explained away.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +59,10 @@ class PipelineParams:
         cone_max_range_m: the sound cone's cap (paper 10 m; ``None`` = seed code, no cap).
         leg_max_range_m, leg_merge_distance_m: the seed leg grid's input filter.
         motion_model: if set, overrides the motion model of the banks and the target hold.
+        refute_radius_rad: a sound track, or a held target, within this of a refuted mirror
+            direction is dropped, unless a candidate of this cycle's sounds is as near
+            (default: the sound bank's 30° gate, within which the refuted images were
+            associated to that track).
     """
 
     grid: GridSpec = field(default_factory=GridSpec)
@@ -61,6 +74,7 @@ class PipelineParams:
     leg_max_range_m: float = 10.0
     leg_merge_distance_m: float = 1.0
     motion_model: MotionModel | None = None
+    refute_radius_rad: float = math.radians(30.0)
 
 
 @dataclass(frozen=True)
@@ -133,9 +147,18 @@ class FusionPipeline:
                 stamp_s, [(t.range_m, t.bearing_rad) for t in torsos], robot_pose
             ),
             "sound": self.banks["sound"].update_bearings(
-                stamp_s, [s.bearing_rad for s in sounds], robot_pose
+                stamp_s, [b for s in sounds for b in s.candidates_rad], robot_pose
             ),
         }
+        refuted = self._refuted(sounds)
+        if refuted:
+            gone = [t.id for t in tracks["sound"] if refuted(t.bearing_rad)]
+            if gone:
+                self.banks["sound"].remove(gone)
+                tracks["sound"] = self.banks["sound"].tracks
+            held = self.hold.target
+            if held is not None and refuted(held.bearing_rad):
+                self.hold.release()
         grids = {
             "leg": render_tracks(p.grid, tracks["leg"], "normal"),
             "torso": render_tracks(p.grid, tracks["torso"], "normal"),
@@ -154,3 +177,22 @@ class FusionPipeline:
             p.fusion.threshold,
             target,
         )
+
+    def _refuted(self, sounds: Sequence[SoundBearing]) -> Callable[[float], bool] | None:
+        """A test "this bearing is on a refuted mirror direction" for this cycle's sounds,
+        or ``None`` when none was refuted."""
+        dirs = [r for s in sounds for r in s.refuted_rad]
+        if not dirs:
+            return None
+        keep = [b for s in sounds for b in s.candidates_rad]
+        rad = self.params.refute_radius_rad
+
+        def near(a: float, b: float) -> bool:
+            return abs(math.remainder(a - b, math.tau)) < rad
+
+        def test(bearing_rad: float) -> bool:
+            return any(near(bearing_rad, r) for r in dirs) and not any(
+                near(bearing_rad, k) for k in keep
+            )
+
+        return test

@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -352,6 +352,11 @@ class TrackBank:
             if f.kf.P[0, 0] < p.delete_range_var_m2 and f.kf.P[1, 1] < p.delete_bearing_var_rad2
         ]
         return self.tracks
+
+    def remove(self, track_ids: Collection[int]) -> None:
+        """Drop these tracks now (evidence shown to be wrong, e.g. a refuted mirror image)."""
+        ids = set(track_ids)
+        self._filters = [f for f in self._filters if f.id not in ids]
 
     def update_bearings(
         self,
