@@ -4,7 +4,9 @@ Runs :mod:`hwbridge.perception.cues_calibration` (HOG on rendered sim frames, IA
 laser scans, MUSIC on synthesised audio, all seeded) and writes the model JSON read by
 :class:`~hwbridge.perception.cues_modelled.ModelledCues` (default: the shipped
 ``hwbridge/perception/models/p2_cues.json``) and a short Markdown report beside it. The same
-arguments give the same file.
+arguments give the same file. ``--only sound`` re-measures and re-fits only the sound part
+of an existing model (the HOG table takes the longest to measure and needs the renderer),
+keeping the rest and noting the re-fit in the model's provenance.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DEFAULT_MODEL_PATH", "register", "run_calibration"]
+__all__ = ["DEFAULT_MODEL_PATH", "refit_sound", "register", "run_calibration"]
 
 _log = logging.getLogger(__name__)
 
@@ -39,6 +41,12 @@ def register(top: Any) -> None:
     p.add_argument("--sound-windows", type=int, default=24, help="windows per SNR")
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     p.add_argument("--raw", type=Path, default=None, help="also write the raw measurements")
+    p.add_argument(
+        "--only",
+        choices=("sound",),
+        default=None,
+        help="re-fit only this part of the existing model at --out",
+    )
     p.set_defaults(func=_main)
 
 
@@ -127,10 +135,50 @@ def report_markdown(model: dict[str, Any]) -> str:
     ):
         lines.append(f"| {q:g} | {p:.2f} | {sb * 57.29578:.2f} | {pw:.1f} |")
     lines += ["", f"Noise-only windows with a source: {s['false_positives_per_window']:.3f}."]
+    b = s.get("behind")
+    if b:
+        lines += [
+            "",
+            f"A talker behind the linear array ({b['snr_db']:g} dB SNR, {b['windows']} windows, "
+            f"{b['heard']} with a source): {b['at_true']} reported at her true azimuth, "
+            f"{b['at_mirror']} at her front mirror image: p_report_back = "
+            f"{b['p_report_back']:.2f}.",
+        ]
+    prov = model["provenance"]
+    if "sound_refit" in prov:
+        lines += ["", f"Sound part re-fitted alone: `{prov['sound_refit']}`."]
     return "\n".join(lines) + "\n"
 
 
+def refit_sound(model: dict[str, Any], *, seed: int = 0, sound_windows: int = 24) -> dict[str, Any]:
+    """``model`` with its sound part re-measured and re-fitted (the rest kept)."""
+    from hwbridge.perception import cues_calibration as cc
+
+    sound = cc.measure_sound(windows=sound_windows, seed=seed)
+    out = dict(model)
+    out["sound"] = cc.fit_sound_model(sound)
+    prov = dict(out.get("provenance", {}))
+    prov["sound_refit"] = (
+        f"hwbridge calibrate p2-cues --only sound --seed {seed} --sound-windows {sound_windows}"
+    )
+    out["provenance"] = prov
+    return out
+
+
 def _main(args: argparse.Namespace) -> int:
+    out: Path = args.out
+    if args.only == "sound":
+        try:
+            old = json.loads(out.read_text())
+        except (OSError, ValueError) as exc:
+            from hwbridge.errors import ConfigError
+
+            raise ConfigError(f"--only needs an existing model at {out}: {exc}") from exc
+        model = refit_sound(old, seed=args.seed, sound_windows=args.sound_windows)
+        out.write_text(json.dumps(model, indent=1, sort_keys=True) + "\n")
+        out.with_name(out.stem + "_report.md").write_text(report_markdown(model))
+        _log.warning("re-fitted the sound part of %s", out)
+        return 0
     model, raw = run_calibration(
         seed=args.seed,
         hog_scenes=args.hog_scenes,
@@ -138,7 +186,6 @@ def _main(args: argparse.Namespace) -> int:
         sound_windows=args.sound_windows,
         renderer=args.renderer,
     )
-    out: Path = args.out
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(model, indent=1, sort_keys=True) + "\n")
     out.with_name(out.stem + "_report.md").write_text(report_markdown(model))

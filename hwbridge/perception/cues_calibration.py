@@ -22,6 +22,10 @@ sensor output and scores it against ground truth:
 * :func:`measure_sound`: the sim Kinect array + MUSIC (:class:`SimMicrophoneArray`) hearing
   one talker at a given SNR; a window is a detection when the strongest reported source is
   within 30 deg of the talker; false positives are windows with a source and no talker.
+  Then the same talker *behind* the array (100-260 deg, at ``behind_snr_db``, a world of its
+  own so the front tables do not change): how often the report is her true azimuth and how
+  often her front mirror image (within 30 deg of either), the ``p_report_back`` the
+  modelled mode draws with.
 
 :func:`fit_cue_model` turns the measurements into the JSON model that
 :class:`~hwbridge.perception.cues_modelled.ModelledCues` draws from
@@ -47,6 +51,7 @@ __all__ = [
     "DEFAULT_RANGES_M",
     "DEFAULT_YAWS_DEG",
     "fit_cue_model",
+    "fit_sound_model",
     "gt_hog_box",
     "iou",
     "measure_hog",
@@ -356,8 +361,10 @@ def measure_sound(
     snrs_db: Sequence[float] = SOUND_SNRS_DB,
     windows: int = 24,
     seed: int = 0,
+    behind_snr_db: float = 20.0,
 ) -> dict[str, Any]:
-    """Sound detection rate, bearing error and MUSIC power against SNR; noise-only peaks."""
+    """Sound detection rate, bearing error and MUSIC power against SNR; noise-only peaks;
+    where a talker behind the linear array is reported (true azimuth or front mirror)."""
     from hwbridge.sim.microphones import SimMicrophoneArray
     from hwbridge.sim.person import Person
     from hwbridge.sim.world import Mount, SimWorld
@@ -408,8 +415,10 @@ def measure_sound(
                 out_err.append(errs)
                 out_pow.append(pows)
                 n_win.append(windows)
+    behind = _measure_behind(windows, seed + len(snrs_db) + 1, behind_snr_db)
     return {
         "seed": seed,
+        "behind": behind,
         "snr_db": [float(s) for s in snrs_db],
         "windows": n_win,
         "hits": out_rate,
@@ -418,6 +427,49 @@ def measure_sound(
         "false_positives": fp,
         "noise_windows": fp_windows,
         "min_power_db": 11.0,
+    }
+
+
+def _measure_behind(windows: int, seed: int, snr_db: float) -> dict[str, Any]:
+    """A talker 3 m behind the array (azimuth 100-260 deg): windows reported nearer her true
+    azimuth or nearer her mirror image about the array's axis (y: ``pi - az``), within
+    30 deg of it; the others (elsewhere, or nothing) are neither."""
+    from hwbridge.sim.microphones import SimMicrophoneArray
+    from hwbridge.sim.person import Person
+    from hwbridge.sim.world import Mount, SimWorld
+
+    at_true = at_mirror = heard = 0
+    with SimWorld(seed=seed, renderer="tiny") as world:
+        base = int(world.client.createMultiBody(0.0, -1, -1, [0.0, 0.0, 1.0]))
+        mic = SimMicrophoneArray(world, Mount(base), snr_db=snr_db)
+        rng = world.spawn_rng()
+        person = Person(world, -3.0, 0.0, 0.0)
+        person.add_voice(60.0)
+        last = -1
+        for _ in range(windows):
+            brg = wrap_angle(math.pi + float(rng.uniform(-math.radians(80), math.radians(80))))
+            person.set_pose(3.0 * math.cos(brg), 3.0 * math.sin(brg), brg + math.pi)
+            while mic.localization_count == last or mic.latest() is None:
+                world.step()
+            last = mic.localization_count
+            src = mic.latest()
+            assert src is not None
+            if not src.sources:
+                continue
+            heard += 1
+            az = max(src.sources, key=lambda q: q.power).azimuth_rad
+            e_true = abs(wrap_angle(az - brg))
+            e_mirror = abs(wrap_angle(az - (math.pi - brg)))
+            if min(e_true, e_mirror) < math.radians(30):  # the nearer of the two
+                at_true += e_true < e_mirror
+                at_mirror += e_mirror <= e_true
+    return {
+        "snr_db": snr_db,
+        "windows": windows,
+        "heard": heard,
+        "at_true": at_true,
+        "at_mirror": at_mirror,
+        "seed": seed,
     }
 
 
@@ -439,7 +491,6 @@ def fit_cue_model(
     n_frames = float(np.sum(hog["frames"]))
     ratio = np.asarray(hog["height_ratio"], dtype=np.float64)
     leg_rate = np.asarray(legs["hits"], dtype=np.float64) / np.maximum(legs["legs"], 1)
-    snd_rate = np.asarray(sound["hits"], dtype=np.float64) / np.maximum(sound["windows"], 1)
     return {
         "version": 1,
         "torso": {
@@ -472,13 +523,25 @@ def fit_cue_model(
             "scenes": legs["scenes"],
             "seed": legs["seed"],
         },
-        "sound": {
-            "snr_db": sound["snr_db"],
-            "p_detect": np.round(snd_rate, 4).tolist(),
-            "bearing_std_rad": [_std(e, math.radians(1.0)) for e in sound["bearing_error_rad"]],
-            "power_db": [float(np.median(p)) if p else 11.0 for p in sound["power_db"]],
-            "false_positives_per_window": sound["false_positives"] / max(sound["noise_windows"], 1),
-            "ambient_noise_db_spl": 40.0,
-            "seed": sound["seed"],
+        "sound": fit_sound_model(sound),
+    }
+
+
+def fit_sound_model(sound: dict[str, Any]) -> dict[str, Any]:
+    """The model's ``sound`` part from :func:`measure_sound`'s measurements (re-fit alone
+    by ``hwbridge calibrate p2-cues --only sound``)."""
+    snd_rate = np.asarray(sound["hits"], dtype=np.float64) / np.maximum(sound["windows"], 1)
+    return {
+        "snr_db": sound["snr_db"],
+        "p_detect": np.round(snd_rate, 4).tolist(),
+        "bearing_std_rad": [_std(e, math.radians(1.0)) for e in sound["bearing_error_rad"]],
+        "power_db": [float(np.median(p)) if p else 11.0 for p in sound["power_db"]],
+        "false_positives_per_window": sound["false_positives"] / max(sound["noise_windows"], 1),
+        "ambient_noise_db_spl": 40.0,
+        "seed": sound["seed"],
+        "behind": {
+            **sound["behind"],
+            "p_report_back": sound["behind"]["at_true"]
+            / max(sound["behind"]["at_true"] + sound["behind"]["at_mirror"], 1),
         },
     }

@@ -25,8 +25,12 @@ calibrated on the rendered mode (``hwbridge calibrate p2-cues``; the shipped
   comes out too long as in the rendered mode;
 * **sound** at ``sound_rate_hz``: the active emitter with the highest SNR at the array
   (level at 1 m, 1/r spreading, over ``ambient_noise_db_spl``) is detected with the
-  measured MUSIC rate at that SNR, its azimuth folded to the front of the Kinect's linear
-  array as the sim array reports it, with the measured bearing noise and median power;
+  measured MUSIC rate at that SNR, with the measured bearing noise and median power; a
+  talker behind the Kinect's linear array (more than 90 deg off its normal) is reported at
+  her true azimuth with the measured ``p_report_back`` and at her front mirror image
+  otherwise (the calibration measures 0 for the sim's MUSIC, which searches the front
+  half-plane only: always the mirror; a HARK with transfer functions all round would be
+  nearer 0.5); the mirror is left to the perception (:mod:`hwbridge.perception.sound`);
   without a detection a noise-only false positive appears at the measured rate. The frame
   goes through a :class:`SoundObserver` (threshold, loudest, latch with the robot's
   odometry) exactly as the rendered mode's localiser frames do, so ``Cues.sounds`` holds
@@ -144,6 +148,7 @@ class CueModel:
     sound_bearing_std_rad: FloatArray
     sound_power_db: FloatArray
     sound_fp_per_window: float
+    sound_p_report_back: float = 0.0
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
     _lists: dict[str, list[float]] = field(init=False, compare=False, repr=False)
     _rows: dict[str, list[list[float]]] = field(init=False, compare=False, repr=False)
@@ -178,10 +183,13 @@ class CueModel:
                 sound_bearing_std_rad=arr(s["bearing_std_rad"]),
                 sound_power_db=arr(s["power_db"]),
                 sound_fp_per_window=float(s["false_positives_per_window"]),
+                sound_p_report_back=float(s.get("behind", {}).get("p_report_back", 0.0)),
                 raw=d,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"not a p2 cue model: {exc!r}") from exc
+        if not 0.0 <= m.sound_p_report_back <= 1.0:
+            raise ConfigError(f"sound p_report_back {m.sound_p_report_back} is not in [0, 1]")
         shape = (len(m.torso_ranges_m), len(m.torso_yaws_deg))
         if m.torso_p.shape != shape or m.torso_p_partial.shape != shape:
             raise ConfigError("torso p_detect / p_partial tables do not match ranges x yaws")
@@ -561,7 +569,10 @@ class ModelledCues:
                 best = (snr, wrap_angle(math.atan2(dy, dx) - mic.theta_rad))
         if best is not None and rng.random() < m.p_sound(best[0]):
             snr, az = best
-            if abs(az) > 0.5 * math.pi:  # the linear array reports the front image
+            # behind the linear array: the measured share of windows at the true azimuth,
+            # the rest at the front mirror image (no draw when that share is 0, the sim's)
+            q = m.sound_p_report_back
+            if abs(az) > 0.5 * math.pi and not (q > 0.0 and rng.random() < q):
                 az = wrap_angle(math.pi - az)
             az += float(rng.normal(0.0, m.interp(snr, "sound_snr_db", "sound_bearing_std_rad")))
             power = m.interp(snr, "sound_snr_db", "sound_power_db")
