@@ -265,3 +265,36 @@ def test_table_lookups_are_np_interp_bit_for_bit() -> None:
     for x in (-1.0, 0.0, 0.5, 1.0, 1.5, 2.0, 3.0, math.nan):
         got, want = _interp(x, xs_rep, ys_rep), float(np.interp(x, xs_rep, ys_rep))
         assert got == want or (math.isnan(got) and math.isnan(want))
+
+
+@pytest.mark.parametrize("p_back", [0.0, 1.0])
+def test_a_caller_behind_the_array_is_heard_at_both_candidates(
+    world: SimWorld, p_back: float
+) -> None:
+    """A caller behind the robot, 155 deg off the microphones' heading: the shipped model
+    (p_report_back 0, as measured on the sim's MUSIC) reports her front image, 25 deg; a
+    model reporting the back (1.0) her true bearing; either way the observation carries the
+    other as its mirror, so the fusion gets both cones."""
+    import dataclasses
+
+    robot = husky(world)
+    caller = Person(world, 0.2 - 3.2, 3.2 * math.tan(math.radians(25.0)), 0.0)
+    caller.add_voice(65.0)
+    base = ModelledCues.for_scene(world=world, robot=robot, people=[caller])
+    assert base.model.sound_p_report_back == 0.0
+    src = ModelledCues(
+        world,
+        [caller],
+        robot_uid=base.robot_uid,
+        robot_pose=base.robot_pose,
+        model=dataclasses.replace(base.model, sound_p_report_back=p_back),
+        params=NO_FP,
+        seed=4,
+    )
+    heard = [s for c in run(src, robot, 6.0) for s in c.sounds if not s.latched]
+    assert len(heard) >= 10
+    reported = 25.0 if p_back == 0.0 else 155.0
+    for s in heard:
+        assert s.mirror_rad is not None
+        assert math.degrees(s.bearing_rad) == pytest.approx(reported, abs=12.0)
+        assert math.degrees(s.mirror_rad) == pytest.approx(180.0 - reported, abs=12.0)
