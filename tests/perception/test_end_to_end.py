@@ -52,7 +52,11 @@ def test_caller_is_chosen_over_a_silent_bystander() -> None:
             sounds=sound.observe(frame),
         )
         assert len(out.tracks["leg"]) == 2 and len(out.tracks["torso"]) == 2
-        assert len(out.tracks["sound"]) == 1
+        # the Kinect's linear array: her direction and its mirror behind (the robot does
+        # not turn, so nothing tells them apart; nobody stands behind)
+        assert sorted(round(tr.bearing_rad, 6) for tr in out.tracks["sound"]) == sorted(
+            round(b, 6) for b in (caller_az, math.pi - caller_az)
+        )
     assert out.target is not None and not out.target.held
     assert math.hypot(out.target.x_m - caller[0], out.target.y_m - caller[1]) < 0.75
     assert out.best_value > 0.9  # legs, torso and sound agree on the caller
