@@ -22,7 +22,13 @@ States (:class:`State`):
     is the person being approached. Forward speed ``speed_gain_1_s * (range - stop_distance_m)``
     clamped to [``min_speed_m_s``, ``max_speed_m_s``] and scaled by ``cos(bearing)``; yaw rate
     ``turn_gain_1_s * bearing`` clamped to ``max_turn_rad_s``; beyond ``turn_first_rad`` off
-    the heading it turns in place first.
+    the heading it turns in place first. **Mirror check**: when the sound under the aim
+    point is still ambiguous (the Kinect's linear array cannot tell it from its mirror image
+    behind, :mod:`hwbridge.perception.sound`) and the turn-first rule would not turn the
+    robot, it first turns in place by ``resolve_mirror_turn_rad`` toward the aim's side (once
+    per approach, for at most ``resolve_mirror_timeout_s``): the array's axis turns with it,
+    the next call is heard from a new heading, and the perception resolves the mirror (a
+    target that was the caller's mirror image is then released and the caller chosen).
 ``WAIT_RESPONSE``
     within ``stop_distance_m + stop_tolerance_m`` of the aim point and facing it (within
     ``arrive_bearing_rad``; closer but not facing, it turns in place first), with a person
@@ -139,6 +145,11 @@ class FindCallerParams:
         leg_snap_bearing_rad: failing that, to the leg track nearer than the target whose
             bearing is this close to the target's (the evidence's range can be off, its
             bearing less so).
+        resolve_mirror_turn_rad: the in-place turn of the mirror check (module docstring;
+            20°, beyond the sound observer's 15° resolution turn); 0 disables it.
+        resolve_mirror_timeout_s: the longest the mirror check turns.
+        resolve_mirror_bearing_rad: an ambiguous sound candidate this close to the aim
+            point's bearing makes the aim ambiguous.
         leg_confirm_cycles: only a leg track at least this many grid cycles old is a person to
             snap the aim point to or to find at the stop. The seed's leg bank starts a track
             from one detection and keeps it for 4 missed cycles, so a track from a single
@@ -171,6 +182,9 @@ class FindCallerParams:
     leg_snap_m: float = 1.0
     leg_snap_bearing_rad: float = math.radians(8.0)
     leg_confirm_cycles: int = 6
+    resolve_mirror_turn_rad: float = math.radians(20.0)
+    resolve_mirror_timeout_s: float = 3.0
+    resolve_mirror_bearing_rad: float = math.radians(15.0)
     front_m: float = 0.5
     safety_distance_m: float = 0.5
     half_width_m: float = 0.45
@@ -197,6 +211,10 @@ class FindCallerParams:
                 raise InvalidCommand(f"{name} must be finite and > 0, got {v!r}")
         if not 0.0 <= self.min_speed_m_s <= self.max_speed_m_s:
             raise InvalidCommand("need 0 <= min_speed_m_s <= max_speed_m_s")
+        for name in ("resolve_mirror_turn_rad", "resolve_mirror_timeout_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise InvalidCommand(f"{name} must be finite and >= 0, got {v!r}")
         if self.leg_confirm_cycles < 1:
             raise InvalidCommand(f"leg_confirm_cycles must be >= 1, got {self.leg_confirm_cycles}")
         if self.finish_on not in ("never", "arrival", "engaged"):
@@ -293,6 +311,14 @@ class FindCaller:
         default_factory=list, init=False, repr=False
     )
     _arrived_track: int = field(default=-1, init=False, repr=False)
+    #: the aim's sound is still ambiguous (front/back mirror) in the latest cycle
+    _aim_ambiguous: bool = field(default=False, init=False, repr=False)
+    #: (start time, start heading, yaw rate) of this approach's mirror check, or None
+    _mirror_check: tuple[float, float, float] | None = field(default=None, init=False, repr=False)
+    _mirror_checked: bool = field(default=False, init=False, repr=False)
+    _recent_sounds: tuple[float, tuple[SoundBearing, ...]] = field(
+        default=(-math.inf, ()), init=False, repr=False
+    )
     _done: bool = field(default=False, init=False, repr=False)
 
     requires: tuple[str, ...] = field(default=("drive",), init=False)
@@ -353,8 +379,14 @@ class FindCaller:
         seeking = self.state in (State.SWEEP, State.APPROACH)
         target = self._choose(res, pose) if seeking else None
         cues: dict[str, float] = {}
+        if sounds:  # the sound observer runs slower than the grid: keep its latest set
+            self._recent_sounds = (now_s, sounds)
+        self._aim_ambiguous = False
         if target is not None:
             aim_xy, cues = target
+            t_snd, recent = self._recent_sounds
+            if now_s - t_snd <= 2.0 / self.params.cycle_hz:
+                self._aim_ambiguous = self._ambiguous_at(recent, *aim_xy)
             # the evidence that made the robot go: the strongest cell since it last swept
             if self.state is State.SWEEP or cues.get("fused", 0.0) >= self._aim_cues.get(
                 "fused", 0.0
@@ -379,6 +411,17 @@ class FindCaller:
                 len(sounds),
                 cues,
             )
+        )
+
+    def _ambiguous_at(self, sounds: tuple[SoundBearing, ...], x_m: float, y_m: float) -> bool:
+        """True when an ambiguous sound (one with a mirror candidate) points at the point."""
+        brg = math.atan2(y_m, x_m)
+        tol = self.params.resolve_mirror_bearing_rad
+        return any(
+            abs(wrap_angle(c - brg)) < tol
+            for s in sounds
+            if s.mirror_rad is not None
+            for c in s.candidates_rad
         )
 
     def _cell_cues(self, res: FusionResult, x_m: float, y_m: float) -> dict[str, float]:
@@ -463,6 +506,9 @@ class FindCaller:
 
     # -- control -----------------------------------------------------------------------------
     def _set_state(self, state: State, now_s: float) -> None:
+        if state is not self.state:
+            self._mirror_check = None
+            self._mirror_checked = False
         self.state = state
         self._state_since_s = now_s
 
@@ -531,6 +577,9 @@ class FindCaller:
             w = max(-p.max_turn_rad_s, min(p.max_turn_rad_s, p.turn_gain_1_s * brg))
             if abs(brg) > p.turn_first_rad:
                 return 0.0, math.copysign(p.max_turn_rad_s, brg)
+            turn = self._mirror_turn(now_s, pose, brg, sweep_w)
+            if turn is not None:
+                return 0.0, turn
             v = p.speed_gain_1_s * (rng - p.stop_distance_m)
             v = max(p.min_speed_m_s, min(p.max_speed_m_s, v)) * math.cos(brg)
             return v, w
@@ -570,6 +619,23 @@ class FindCaller:
             self._set_state(State.SWEEP, now_s)
             return 0.0, sweep_w
         return 0.0, math.copysign(p.max_turn_rad_s, self._turn_left_rad)
+
+    def _mirror_turn(self, now_s: float, pose: Pose2D, brg: float, sweep_w: float) -> float | None:
+        """The yaw rate of the mirror check (module docstring), or ``None`` to go on."""
+        p = self.params
+        if self._mirror_checked or p.resolve_mirror_turn_rad <= 0.0:
+            return None
+        if self._mirror_check is None:
+            if not self._aim_ambiguous:
+                return None
+            side = brg if abs(brg) > math.radians(1.0) else sweep_w
+            self._mirror_check = (now_s, pose.theta_rad, math.copysign(p.max_turn_rad_s, side))
+        t0, theta0, w = self._mirror_check
+        turned = abs(wrap_angle(pose.theta_rad - theta0))
+        if turned >= p.resolve_mirror_turn_rad or now_s - t0 >= p.resolve_mirror_timeout_s:
+            self._mirror_checked = True
+            return None
+        return w
 
     def _someone_at(self, x_m: float, y_m: float) -> bool:
         """A person at the robot-frame point: a leg track within ``leg_snap_m``, or fused

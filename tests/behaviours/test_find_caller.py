@@ -404,3 +404,62 @@ def test_a_lone_false_leg_detection_is_not_a_person_at_the_stop() -> None:
     kinds = [e.kind for e in beh.events]
     assert "arrived" not in kinds and spk.played == [], kinds
     assert kinds[:1] == ["empty"]
+
+
+class MirrorScene:
+    """A silent bystander 5 m dead ahead, side-on (legs; HOG misses him) and the caller 5 m
+    behind, 170° off the start heading, facing the robot. The Kinect's linear array hears
+    her call (1.2 s every 3 s) at its front image, 10° (a real :class:`SoundObserver` makes
+    the observations); the laser sees legs within ±135°, the camera torsos within ±31°."""
+
+    mode: CueMode = "modelled"
+    bystander = (5.0, 0.0)
+    caller = (5.0 * math.cos(math.radians(170)), 5.0 * math.sin(math.radians(170)))
+
+    def __init__(self) -> None:
+        from hwbridge.perception.sound import SoundObserver, SoundParams
+
+        self.obs = SoundObserver(SoundParams(power_threshold=12.0))
+        self.next_sound_s = 0.0
+
+    def observe(self, robot: Robot, now_s: float) -> Cues:
+        p = robot.drive.odometry().pose
+        c, s = math.cos(p.theta_rad), math.sin(p.theta_rad)
+        legs, torsos, seen = [], [], {}
+        for name, (px, py) in (("by", self.bystander), ("caller", self.caller)):
+            dx, dy = px - p.x_m, py - p.y_m
+            x, y = c * dx + s * dy, -s * dx + c * dy
+            r, b = math.hypot(x, y), math.atan2(y, x)
+            seen[name] = b
+            if abs(b) <= math.radians(135.0):
+                legs.append(LegDetection(r, b, x, y, "person", "merged_pair", 0.3))
+            if name == "caller" and abs(b) < math.radians(31.0):
+                torsos.append(TorsoDetection(BoundingBox(0, 0, 10, 10), 1.0, r, b))
+        sounds: tuple[SoundBearing, ...] = ()
+        if now_s + 1e-9 >= self.next_sound_s:
+            self.next_sound_s = now_s + 0.25
+            b = seen["caller"]
+            calling = now_s % 3.0 < 1.2
+            image = math.copysign(math.pi - abs(b), b) if abs(b) > 0.5 * math.pi else b
+            src = (SoundSource(image, 20.0),) if calling else ()
+            sounds = tuple(self.obs.observe(SoundSources(now_s, src), p))
+        return Cues(now_s, tuple(legs), tuple(torsos), sounds)
+
+
+@pytest.mark.parametrize("check", [True, False])
+def test_the_mirror_check_turns_and_finds_the_caller_behind(check: bool) -> None:
+    """Dead behind, the caller's front image falls on the bystander ahead: legs + sound pass
+    the threshold there (0.67), her cone alone does not (0.44). The mirror check turns the
+    robot 20° before it drives: her next call resolves the mirror, the bystander's sound is
+    refuted (legs alone, 0.22), and the robot sweeps round to her. Without the check it
+    drives straight to the bystander (its heading never changes enough to resolve)."""
+    robot, _ = husky()
+    params = FindCallerParams(
+        finish_on="arrival", resolve_mirror_turn_rad=math.radians(20.0) if check else 0.0
+    )
+    beh = FindCaller(MirrorScene(), params)
+    res = run([(robot, beh)], rate_hz=10.0, duration_s=60.0)
+    assert res.all_finished
+    (ev,) = [e for e in beh.events if e.kind == "arrived"]
+    who = MirrorScene.caller if check else MirrorScene.bystander
+    assert math.hypot(ev.x_m - who[0], ev.y_m - who[1]) < 0.5
