@@ -188,6 +188,10 @@ def test_calibration_pipeline_end_to_end() -> None:
     m = CueModel.from_dict(json.loads(json.dumps(model)))
     assert m.torso_p.shape == (2, 1)
     assert sound["windows"] == [3] and 0 <= sound["hits"][0] <= 3
+    # behind the array our MUSIC (front half-plane only) reports the front image, never the
+    # true azimuth: the modelled mode's p_report_back is 0
+    assert sound["behind"]["windows"] == 3 and sound["behind"]["at_true"] == 0
+    assert m.sound_p_report_back == 0.0
     assert legs["legs"] == [2, 2]
     assert "| 6 |" in report_markdown(model)
 
@@ -298,3 +302,15 @@ def test_a_caller_behind_the_array_is_heard_at_both_candidates(
         assert s.mirror_rad is not None
         assert math.degrees(s.bearing_rad) == pytest.approx(reported, abs=12.0)
         assert math.degrees(s.mirror_rad) == pytest.approx(180.0 - reported, abs=12.0)
+
+
+def test_refit_sound_keeps_the_other_parts() -> None:
+    from hwbridge.perception.calibrate_cli import refit_sound
+
+    old = json.loads(DEFAULT_MODEL_PATH.read_text())
+    new = refit_sound(old, seed=5, sound_windows=1)
+    assert new["torso"] == old["torso"] and new["legs"] == old["legs"]
+    assert new["sound"]["seed"] == 5 and new["sound"]["behind"]["windows"] == 1
+    assert "--only sound --seed 5" in new["provenance"]["sound_refit"]
+    assert new["provenance"]["command"] == old["provenance"]["command"]
+    CueModel.from_dict(new)
