@@ -40,7 +40,17 @@ Prints figures, asserts nothing. Run: ``.venv/bin/python benchmarks/oi_stream.py
      per-frame enum-keyed look-ups, the thread's CPU clock read on demand; and fewer
      Python steps per frame: the reads inline, the sample and the pose made without the
      frozen dataclasses' ``__init__``, odometry's results in one call), measured in a
-     child process like the earlier revisions.
+     child process like the earlier revisions;
+   * ``floor``: no reader at all, the floor under any: a bare thread in a child process
+     on the same paced pty that makes only the shipped reader's system calls (``VMIN``
+     = the bytes the frame needs, ``poll``, ``os.read`` until the line is drained) and
+     no Python work beside (:func:`_measure_floor`). Every run prints each path's CPU
+     above it (us/frame): the Python work per frame, since the wake-up is the floor's;
+   * ``floor blocking read``: a bare thread making one blocking ``os.read`` per
+     wake-up (``VMIN`` = the bytes the frame needs, no ``poll``). Not a reader for
+     frames over 64 bytes: Linux (5.11 on) returns a non-canonical read with ``VMIN``
+     over 64 in 64-byte pieces, the first once 64 bytes are in, so the rest of a frame
+     waits for the next frame's bytes (its latency shows it).
 
    The CPU figures are of ``--repeats`` runs per path without instrumentation; one more
    run per path stamps every published frame (a call per frame on the reader thread,
@@ -398,6 +408,134 @@ def _measure_reader(
     )
 
 
+#: Floor paths (:func:`_measure_floor`): (path name, how the bare thread waits).
+FLOOR_PATHS = (("floor", "poll"), ("floor blocking read", "read"))
+
+
+def _measure_floor(
+    ids: tuple[int, ...], chunk: int, seconds: float, kind: str, probe: bool
+) -> ReaderRun:
+    """The floor under any reader: a bare thread on the same paced pty (the port opened
+    as the driver opens it, pyserial's posix ``Serial``) that only waits and reads, no
+    decode, no sample. ``kind``:
+
+    * ``"poll"``: the shipped reader's system calls without its Python: ``VMIN`` set to
+      the bytes the frame still needs (written only when that changes), ``poll`` with
+      the port's timeout, ``os.read`` until the line is drained (a 79-byte frame comes
+      in a 64-byte piece and its rest);
+    * ``"read"``: one blocking ``os.read`` per wake-up, ``VMIN`` = the bytes the frame
+      needs (capped at 255), no ``poll`` (the descriptor made blocking). On Linux 5.11
+      and later a read with ``VMIN`` over 64 returns 64-byte pieces, the first once 64
+      bytes are in: for frames over 64 bytes this is not a reader (the rest of a frame
+      waits for the next frame's bytes), only the cost of the bare wake-up.
+
+    The frame position is tracked by counting bytes after one frame found by a decoder
+    (a frame lost on the pty would shift it; none is). Wake-ups: the ``poll`` calls that
+    returned ready, or the blocking reads. ``probe``: decode the bytes (for the latency;
+    costs CPU, shown beside)."""
+    import select
+    import termios
+    import threading
+
+    import serial
+
+    from hwbridge.thread_cpu import ThreadCpuClock
+
+    robot = PacedRobot(ids, chunk=chunk)
+    port = serial.Serial(robot.path, 115200, timeout=0.05)
+    fd = port.fd
+    length = oi.stream_frame_length(MODEL, ids)
+    cpu = ThreadCpuClock()
+    stop = threading.Event()
+    started = threading.Event()
+    counts = {"bytes": 0, "reads": 0, "waits": 0}
+    arrivals: list[tuple[float, dict[int, int]]] = []
+
+    def set_vmin(vmin: int) -> None:
+        attrs = termios.tcgetattr(fd)
+        attrs[6][termios.VMIN] = vmin
+        attrs[6][termios.VTIME] = 0
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+    def loop() -> None:
+        # find the frame boundary once (a decoder, before the measured loop)
+        dec = oi.StreamDecoder(MODEL, ids)
+        sync = select.poll()
+        sync.register(fd, select.POLLIN)
+        set_vmin(1)
+        while not stop.is_set():
+            if sync.poll(50) and dec.feed_raw(os.read(fd, 256)):
+                break
+        pos = dec.buffered  # bytes of the next frame already taken
+        probe_dec = dec if probe else None
+        if kind == "read":
+            os.set_blocking(fd, True)
+        p = select.poll()
+        p.register(fd, select.POLLIN | select.POLLPRI | select.POLLERR | select.POLLHUP)
+        vmin = -1
+        n_bytes = reads = waits = 0
+        cpu.start()
+        started.set()
+        while not stop.is_set():
+            need = min(length - pos, 255)
+            if need != vmin:
+                set_vmin(need)
+                vmin = need
+            if kind == "read":
+                data = os.read(fd, 256)
+                reads += 1
+            else:
+                if not p.poll(50):
+                    continue
+                data = os.read(fd, 256)
+                reads += 1
+                while len(data) % 64 == 0 and data:
+                    try:
+                        more = os.read(fd, 256)
+                    except BlockingIOError:
+                        break
+                    data += more
+                    if len(more) < 64:
+                        break
+            n_bytes += len(data)
+            pos = (pos + len(data)) % length
+            counts["bytes"], counts["reads"], counts["waits"] = n_bytes, reads, waits
+            if probe_dec is not None:
+                t = time.monotonic()
+                arrivals.extend((t, raw) for raw in probe_dec.feed_raw(data))
+        cpu.stop()
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    try:
+        if not started.wait(5.0):
+            raise RuntimeError("the floor thread found no frame on the pty")
+        time.sleep(0.5)
+        cpu0, t0, c0 = cpu.seconds, time.monotonic(), dict(counts)
+        time.sleep(seconds)
+        cpu1, t1, c1 = cpu.seconds, time.monotonic(), dict(counts)
+        n0 = len(arrivals)
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)  # (the stream goes on: a blocking read returns)
+        port.close()
+        robot.close()
+    wall = t1 - t0
+    frames = max(1, (c1["bytes"] - c0["bytes"]) // length)
+    window = arrivals[n0 - frames if n0 >= frames else 0 : n0]
+    lat = robot.latencies_ms([(t, _frame_key(raw)) for t, raw in window]) or [float("nan")]
+    return ReaderRun(
+        cpu=(cpu1 - cpu0) / wall,
+        us_per_frame=(cpu1 - cpu0) / frames * 1e6,
+        fps=frames / wall,
+        corrupt=0,
+        lat50_ms=lat[len(lat) // 2],
+        lat95_ms=lat[int(0.95 * (len(lat) - 1))],
+        reads_per_frame=(c1["reads"] - c0["reads"]) / frames,
+        waits_per_frame=(c1["waits"] - c0["waits"]) / frames,
+    )
+
+
 #: The checkout this script is in (its ``hwbridge`` is the "new" path).
 _REPO = str(Path(__file__).resolve().parent.parent)
 
@@ -420,12 +558,20 @@ def _extract_tree(rev: str, into: str) -> str | None:
 
 
 def _measure_in_tree(
-    tree: str, ids: tuple[int, ...], chunk: int, seconds: float, probe: bool = True
+    tree: str,
+    ids: tuple[int, ...],
+    chunk: int,
+    seconds: float,
+    probe: bool = True,
+    floor: str = "",
 ) -> ReaderRun:
-    """:func:`_measure_reader` of the ``CreateOI`` of the ``hwbridge`` under ``tree``, run
-    by this script in a child process (``--measure-one``)."""
+    """:func:`_measure_reader` of the ``CreateOI`` of the ``hwbridge`` under ``tree``
+    (``floor``: :func:`_measure_floor` of that kind instead), run by this script in a
+    child process (``--measure-one``)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join((tree, str(Path(__file__).parent)))}
-    job = json.dumps({"ids": list(ids), "chunk": chunk, "seconds": seconds, "probe": probe})
+    job = json.dumps(
+        {"ids": list(ids), "chunk": chunk, "seconds": seconds, "probe": probe, "floor": floor}
+    )
     out = subprocess.run(
         [sys.executable, __file__, "--measure-one", job],
         env=env,
@@ -445,9 +591,11 @@ def _measure_one(job: str) -> None:
     from hwbridge.create_oi.driver import CreateOI
 
     spec = json.loads(job)
-    run = _measure_reader(
-        CreateOI, tuple(spec["ids"]), spec["chunk"], spec["seconds"], spec["probe"]
-    )
+    ids = tuple(spec["ids"])
+    if spec.get("floor"):
+        run = _measure_floor(ids, spec["chunk"], spec["seconds"], spec["floor"], spec["probe"])
+    else:
+        run = _measure_reader(CreateOI, ids, spec["chunk"], spec["seconds"], spec["probe"])
     print(json.dumps({**dataclasses.asdict(run), "hwbridge": hwbridge.__file__}))
 
 
@@ -482,6 +630,7 @@ def _bench_reader(
 
     from hwbridge.create_oi.driver import DEFAULT_STREAM_PACKETS, CreateOI
 
+    floors = dict(FLOOR_PATHS)
     paths: tuple[tuple[str, type | None], ...] = tuple(
         (name, cls)
         for name, cls in (
@@ -490,8 +639,9 @@ def _bench_reader(
             ("wire-time wait", WireWaitCreateOI),
             *((name, None) for name in trees),
             ("new", CreateOI),
+            *((name, None) for name in floors),
         )
-        if only is None or name in only or name == "new"
+        if only is None or name in only or name in ("new", "floor")
     )
     print(
         f"== driver reader thread CPU, real pty, paced at 115200 baud, {seconds:g} s per run, "
@@ -503,7 +653,10 @@ def _bench_reader(
         " today's with a sleep for the missing bytes' wire time, then os.read; new = as"
         " shipped (today's, VMIN = bytes the frame needs, poll, os.read); before per-frame"
         " cut, previous = the shipped reader at those revisions (--before-rev); the shipped"
-        " ones each in a child process; CPU of runs without the latency probe"
+        " ones each in a child process; floor = a bare thread doing only the shipped"
+        " reader's poll and reads (no Python work), floor blocking read = one blocking"
+        " os.read per wake-up (VMIN over 64 returns 64-B pieces: not a reader for longer"
+        " frames), each in a child process; CPU of runs without the latency probe"
     )
     cases = (
         ("default list", tuple(DEFAULT_STREAM_PACKETS[MODEL]), 8),
@@ -519,7 +672,9 @@ def _bench_reader(
             probe = k == repeats
             order = paths[k % len(paths) :] + paths[: k % len(paths)]
             for name, cls in order:
-                if cls is None:
+                if name in floors:
+                    run = _measure_in_tree(_REPO, ids, chunk, seconds, probe, floors[name])
+                elif cls is None:
                     run = _measure_in_tree(trees[name], ids, chunk, seconds, probe)
                 elif name == "new":
                     # in a child process too, as the earlier revisions are: a fresh
@@ -560,6 +715,16 @@ def _bench_reader(
                 "      CPU / old: "
                 + ", ".join(f"{name} {med[name].cpu / base:.2f}" for name, _ in paths[1:])
             )
+        floor = med["floor"]
+        print(
+            "      above the floor (the bare poll + reads): "
+            + ", ".join(
+                f"{name} +{med[name].us_per_frame - floor.us_per_frame:.0f} us/frame "
+                f"(+{med[name].cpu - floor.cpu:.2%})"
+                for name, _ in paths
+                if name not in floors
+            )
+        )
         for name in trees:
             before = med[name]
             print(
@@ -580,7 +745,8 @@ def main() -> None:
         " default: " + ", ".join(f"{n}={r[:12]}" for n, r in BEFORE_REVS) + "; '' for none)",
     )
     parser.add_argument(
-        "--paths", help="comma-separated reader paths to run (default: all; 'new' always)"
+        "--paths",
+        help="comma-separated reader paths to run (default: all; 'new' and 'floor' always)",
     )
     parser.add_argument("--no-decoder", action="store_true", help="skip the decoder part")
     parser.add_argument(
