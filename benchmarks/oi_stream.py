@@ -46,11 +46,13 @@ Prints figures, asserts nothing. Run: ``.venv/bin/python benchmarks/oi_stream.py
      = the bytes the frame needs, ``poll``, ``os.read`` until the line is drained) and
      no Python work beside (:func:`_measure_floor`). Every run prints each path's CPU
      above it (us/frame): the Python work per frame, since the wake-up is the floor's;
-   * ``floor blocking read``: a bare thread making one blocking ``os.read`` per
-     wake-up (``VMIN`` = the bytes the frame needs, no ``poll``). Not a reader for
-     frames over 64 bytes: Linux (5.11 on) returns a non-canonical read with ``VMIN``
-     over 64 in 64-byte pieces, the first once 64 bytes are in, so the rest of a frame
-     waits for the next frame's bytes (its latency shows it).
+   * ``floor blocking read``: the one-system-call-per-wake-up alternative, bare: a
+     blocking ``os.read`` with ``VMIN`` = the bytes the frame still needs, no ``poll``.
+     Linux (5.11 on) returns a non-canonical read with ``VMIN`` over 64 once 64 bytes
+     are in, as a 64-byte piece (with ``VMIN`` left at 79 the rest of a frame would wait
+     for the next frame's bytes), so a 79-byte frame takes two blocking reads, two
+     wake-ups and two ``VMIN`` writes (79, then 15); for frames of up to 64 bytes it is
+     one read.
 
    The CPU figures are of ``--repeats`` runs per path without instrumentation; one more
    run per path stamps every published frame (a call per frame on the reader thread,
@@ -424,10 +426,9 @@ def _measure_floor(
       the port's timeout, ``os.read`` until the line is drained (a 79-byte frame comes
       in a 64-byte piece and its rest);
     * ``"read"``: one blocking ``os.read`` per wake-up, ``VMIN`` = the bytes the frame
-      needs (capped at 255), no ``poll`` (the descriptor made blocking). On Linux 5.11
-      and later a read with ``VMIN`` over 64 returns 64-byte pieces, the first once 64
-      bytes are in: for frames over 64 bytes this is not a reader (the rest of a frame
-      waits for the next frame's bytes), only the cost of the bare wake-up.
+      still needs (capped at 255), no ``poll`` (the descriptor made blocking). On Linux
+      5.11 and later a read with ``VMIN`` over 64 returns a 64-byte piece once 64 bytes
+      are in, so a frame over 64 bytes takes two reads (and two ``VMIN`` writes).
 
     The frame position is tracked by counting bytes after one frame found by a decoder
     (a frame lost on the pty would shift it; none is). Wake-ups: the ``poll`` calls that
@@ -654,9 +655,10 @@ def _bench_reader(
         " shipped (today's, VMIN = bytes the frame needs, poll, os.read); before per-frame"
         " cut, previous = the shipped reader at those revisions (--before-rev); the shipped"
         " ones each in a child process; floor = a bare thread doing only the shipped"
-        " reader's poll and reads (no Python work), floor blocking read = one blocking"
-        " os.read per wake-up (VMIN over 64 returns 64-B pieces: not a reader for longer"
-        " frames), each in a child process; CPU of runs without the latency probe"
+        " reader's poll and reads (no Python work), floor blocking read = blocking"
+        " os.read, VMIN = bytes the frame needs, no poll (VMIN over 64 returns a 64-B"
+        " piece: two reads per 79-B frame), each in a child process; CPU of runs without"
+        " the latency probe"
     )
     cases = (
         ("default list", tuple(DEFAULT_STREAM_PACKETS[MODEL]), 8),
