@@ -85,46 +85,60 @@ def reader_loop_stream(self: CreateOI) -> None:
     cpu = self._reader_cpu
     cpu.start()
     tick = cpu.needs_ticks
-    last_frame = time.monotonic()
+    # looked up once for this thread, not per read (a reconnect starts a new reader
+    # thread, and replaces the stop event only after this one has ended)
+    stopped = self._stop.is_set
+    monotonic = time.monotonic
+    feed = decoder.feed_raw
+    on_frame = self._on_frame
+    state_lock = self._state_lock
+    last_frame = monotonic()
     last_restart = last_frame
     reads: FrameReader | None = None
     try:
         reads = self._stream_reader(port)
-        while not self._stop.is_set():
+        read = reads.read
+        while not stopped():
             try:
-                data = reads.read(need)
+                data = read(need)
             except Exception as err:
-                if self._stop.is_set():
+                if stopped():
                     break
                 raise DeviceIOError(
                     f"reading from the {self.model.value} on {self.port_name} failed: "
                     f"{err!r} (disconnected, or another program opened the port?)"
                 ) from err
-            now_mono = time.monotonic()
+            now_mono = monotonic()
             if poll is not None:
                 data = self._take_da_replies(data, now_mono)
             if data:
-                frames = decoder.feed_raw(data)
-                skipped_now = decoder.skipped_bytes - self._skipped
-                skip_pending += skipped_now
-                if skipped_now or decoder.corrupt_frames != self._corrupt:
+                frames = feed(data)
+                skipped = decoder.skipped_bytes
+                corrupt = decoder.corrupt_frames
+                skipped_now = skipped - self._skipped
+                if skipped_now or corrupt != self._corrupt:
+                    skip_pending += skipped_now
                     self._line_damage_s = now_mono  # bad frames or stray bytes
                 lost = 0
                 if frames:
                     # frames lost before this batch: about a frame of skipped bytes each
                     lost = (skip_pending + _LOST_FRAME_SLACK_BYTES) // frame_length
                     skip_pending = 0
-                with self._state_lock:
-                    self._bytes_in += len(data)
-                    self._corrupt = decoder.corrupt_frames
-                    self._skipped = decoder.skipped_bytes
-                    self._frame_slots += len(frames) + lost
-                if frames:
+                    with state_lock:
+                        self._bytes_in += len(data)
+                        self._corrupt = corrupt
+                        self._skipped = skipped
+                        self._frame_slots += len(frames) + lost
                     stamp = self.clock.now()
                     for raw in frames:
-                        self._on_frame(raw, stamp, lost, now_mono=now_mono)
+                        on_frame(raw, stamp, lost, now_mono=now_mono)
                         lost = 0
                     last_frame = now_mono
+                else:
+                    with state_lock:
+                        self._bytes_in += len(data)
+                        self._corrupt = corrupt
+                        self._skipped = skipped
             elif now_mono - last_frame > max(0.5, 2 * self.stale_after_s) and (
                 now_mono - last_restart > 0.5 and self._first_frame.is_set()
             ):

@@ -221,7 +221,14 @@ class OIOdometry:
             # a robot at rest: 0.0 / dt is 0.0 (the sums start at +0.0 and never become
             # -0.0, so a zero difference is +0.0), the same value without a new Twist
             return self._pose, _ZERO_TWIST, self._travel
-        return self._pose, Twist(ds / dt, dth / dt), self._travel
+        # Twist(ds / dt, dth / dt) without the frozen dataclass's __init__ (one
+        # object.__setattr__ per field): the same instance state
+        # (tests/drivers/test_oi_frame_reader.py checks it against Twist's fields)
+        twist = _new(Twist)
+        state = twist.__dict__
+        state["linear_x_m_s"] = ds / dt
+        state["angular_z_rad_s"] = dth / dt
+        return self._pose, twist, self._travel
 
     @property
     def wheel_travel_m(self) -> tuple[float, float]:

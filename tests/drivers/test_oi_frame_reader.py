@@ -28,7 +28,7 @@ from hwbridge.create_oi.faults import FaultPlan
 from hwbridge.create_oi.frame_reader import FrameReader
 from hwbridge.create_oi.links import serve_create
 from hwbridge.errors import DeviceIOError
-from hwbridge.types import Pose2D
+from hwbridge.types import Pose2D, Twist
 
 
 @pytest.fixture
@@ -261,8 +261,8 @@ def test_the_driver_reads_directly_and_leaves_a_callers_port_as_it_was() -> None
         link.close()
 
 
-def test_the_published_sample_and_pose_are_the_dataclasses_own() -> None:
-    """The reader builds each sample (and the odometry each pose) without the frozen
+def test_the_published_sample_pose_and_twist_are_the_dataclasses_own() -> None:
+    """The reader builds each sample (and the odometry each pose and twist) without the frozen
     dataclasses' ``__init__``: the instances hold every field and nothing else, and equal
     the ones the constructors make from the same values."""
     link = serve_create("create2", "pty", faults=FaultPlan.none())
@@ -272,7 +272,9 @@ def test_the_published_sample_and_pose_are_the_dataclasses_own() -> None:
         drv.set_velocity(0.1, 0.2)  # a moving pose and twist
         deadline = time.monotonic() + 10.0
         sample = drv.latest()
-        while time.monotonic() < deadline and (sample is None or sample.pose.x_m == 0.0):
+        while time.monotonic() < deadline and (
+            sample is None or sample.pose.x_m == 0.0 or sample.twist.angular_z_rad_s == 0.0
+        ):
             time.sleep(0.02)
             sample = drv.latest()
         assert sample is not None and sample.pose.x_m != 0.0
@@ -287,6 +289,10 @@ def test_the_published_sample_and_pose_are_the_dataclasses_own() -> None:
     pose = sample.pose
     assert type(pose) is Pose2D and vars(pose) == vars(Pose2D(*vars(pose).values()))
     assert vars(pose).keys() == {f.name for f in dataclasses.fields(Pose2D)}
+    twist = sample.twist  # moving: made by the odometry, not the shared zero
+    assert type(twist) is Twist and twist.angular_z_rad_s != 0.0
+    assert vars(twist) == vars(Twist(*vars(twist).values()))
+    assert vars(twist).keys() == {f.name for f in dataclasses.fields(Twist)}
     with pytest.raises(dataclasses.FrozenInstanceError):
         sample.stamp_s = 0.0  # type: ignore[misc]
 
