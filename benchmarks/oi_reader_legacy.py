@@ -16,6 +16,10 @@ used by the library).
   shipped ``VMIN`` wait: after a read that leaves ``k`` bytes of a frame missing, sleep
   (on the stop event) for ``k - 1`` byte-times (10 bit-times each) less a margin, at most
   a frame period, then read the descriptor directly whatever has arrived.
+* :class:`TwoFrameReads` / :class:`TwoFrameCreateOI`: the shipped reads asking for one
+  frame more than the next frame needs (``VMIN`` of two frames): half the wake-ups, but
+  every other frame (a bump, a cliff) published a frame period late. Evaluated, not
+  shipped.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from collections.abc import Mapping
 
 from hwbridge.create_oi import protocol as oi
 from hwbridge.create_oi.driver import CreateOI, CreateSample
-from hwbridge.create_oi.frame_reader import FrameReader
+from hwbridge.create_oi.frame_reader import MAX_VMIN, FrameReader
 from hwbridge.create_oi.port import SerialLike
 from hwbridge.create_oi.protocol import OIModel
 
@@ -100,6 +104,35 @@ class WireWaitCreateOI(CreateOI):
         return WireWaitReads(
             port, baud=self.baud, frame_length=self._decoder.frame_length, stop=self._stop
         )
+
+
+class TwoFrameReads:
+    """The shipped reads asking for the bytes the next frame needs plus one whole frame
+    more (at most ``MAX_VMIN``): one wake-up per two frames, the first of each pair
+    handed over a frame period (15 ms) late."""
+
+    def __init__(self, port: SerialLike, *, frame_length: int) -> None:
+        self.inner = FrameReader(port)
+        self.frame_length = frame_length
+        self.waits = 0
+
+    @property
+    def reads(self) -> int:
+        return self.inner.reads
+
+    def read(self, count: int = 1) -> bytes:
+        return self.inner.read(min(count + self.frame_length, MAX_VMIN))
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class TwoFrameCreateOI(CreateOI):
+    """:class:`CreateOI` with :class:`TwoFrameReads` (evaluated, not shipped)."""
+
+    def _stream_reader(self, port: SerialLike) -> TwoFrameReads:  # type: ignore[override]
+        assert self._decoder is not None
+        return TwoFrameReads(port, frame_length=self._decoder.frame_length)
 
 
 class LegacyStreamDecoder(oi.StreamDecoder):

@@ -28,8 +28,9 @@ Prints figures, asserts nothing. Run: ``.venv/bin/python benchmarks/oi_stream.py
    * ``wire-time wait``: today's decode, and after a read that leaves ``k`` bytes of a
      frame missing a sleep of ``k - 1`` byte-times less 0.5 ms, then ``os.read`` (the
      alternative evaluated, not shipped);
-   * ``before per-frame cut`` and ``previous``: the shipped reader as it was before the
-     per-frame work was cut, and just before the Python steps per frame were cut
+   * ``before per-frame cut``, ``before step cut`` and ``previous``: the shipped reader
+     as it was before the per-frame work was cut, just before the Python steps per frame
+     were cut, and just before the floor was measured and the last look-ups were cut
      (``--before-rev NAME=REV``, default :data:`BEFORE_REVS`): each revision's
      ``hwbridge`` is extracted with ``git archive`` into a temporary directory and
      measured by this script in a child process that imports it (skipped, with a note,
@@ -39,8 +40,14 @@ Prints figures, asserts nothing. Run: ``.venv/bin/python benchmarks/oi_stream.py
      the per-frame work cut: raw wire values into odometry and the mode tracker, no
      per-frame enum-keyed look-ups, the thread's CPU clock read on demand; and fewer
      Python steps per frame: the reads inline, the sample and the pose made without the
-     frozen dataclasses' ``__init__``, odometry's results in one call), measured in a
-     child process like the earlier revisions;
+     frozen dataclasses' ``__init__``, odometry's results in one call; and last, the
+     twist made without its ``__init__`` too, the reader loop's look-ups bound once per
+     thread and the counters' lock taken once per read), measured in a child process
+     like the earlier revisions;
+   * ``two frames per wake-up``: today's reader asking for one whole frame more than the
+     next frame needs (``VMIN`` of two frames; ``oi_reader_legacy.py``, in this
+     process): evaluated, not shipped, as every other frame (a bump, a cliff) is
+     published 15 ms late;
    * ``floor``: no reader at all, the floor under any: a bare thread in a child process
      on the same paced pty that makes only the shipped reader's system calls (``VMIN``
      = the bytes the frame needs, ``poll``, ``os.read`` until the line is drained) and
@@ -86,11 +93,13 @@ from hwbridge.create_oi import protocol as oi
 
 MODEL = oi.OIModel.CREATE_2
 #: Earlier shipped readers measured beside today's, (path name, git revision): the commit
-#: the per-frame cut started from, and the one the cut of the Python steps per frame
-#: started from (the reader just before it).
+#: the per-frame cut started from, the one the cut of the Python steps per frame started
+#: from, and the one the floor measurement and the last cuts started from (the reader
+#: just before them).
 BEFORE_REVS = (
     ("before per-frame cut", "21a1e6b9f7c99e6d84154111c33bcacb4aba95bb"),
-    ("previous", "30f9f78b14a644ee92c034335e88823134695cf5"),
+    ("before step cut", "30f9f78b14a644ee92c034335e88823134695cf5"),
+    ("previous", "309cd082e2969775d993e0da713f12de167643dc"),
 )
 #: libcreate-like Create 2 list: 30 packets, 42 data bytes, 75-byte frames.
 LC_LIKE_IDS = (
@@ -627,7 +636,12 @@ def _bench_reader(
     default_only: bool,
     only: set[str] | None,
 ) -> None:
-    from oi_reader_legacy import LegacyReaderCreateOI, PyserialReadsCreateOI, WireWaitCreateOI
+    from oi_reader_legacy import (
+        LegacyReaderCreateOI,
+        PyserialReadsCreateOI,
+        TwoFrameCreateOI,
+        WireWaitCreateOI,
+    )
 
     from hwbridge.create_oi.driver import DEFAULT_STREAM_PACKETS, CreateOI
 
@@ -640,6 +654,7 @@ def _bench_reader(
             ("wire-time wait", WireWaitCreateOI),
             *((name, None) for name in trees),
             ("new", CreateOI),
+            ("two frames per wake-up", TwoFrameCreateOI),
             *((name, None) for name in floors),
         )
         if only is None or name in only or name in ("new", "floor")
@@ -657,7 +672,9 @@ def _bench_reader(
         " ones each in a child process; floor = a bare thread doing only the shipped"
         " reader's poll and reads (no Python work), floor blocking read = blocking"
         " os.read, VMIN = bytes the frame needs, no poll (VMIN over 64 returns a 64-B"
-        " piece: two reads per 79-B frame), each in a child process; CPU of runs without"
+        " piece: two reads per 79-B frame), each in a child process; two frames per"
+        " wake-up = today's with VMIN of two frames (not shipped: every other frame 15 ms"
+        " late); CPU of runs without"
         " the latency probe"
     )
     cases = (
