@@ -30,7 +30,12 @@ A wait timed by the wire (sleeping for the missing bytes' 10 bit-times each befo
 reading) was measured against this (``benchmarks/oi_stream.py``, path "wire-time wait"):
 it cut the wake-ups to about four per frame (the first burst, the sleep, the bursts
 within its margin, which must cover the reader's own wake-up delay) and used 1.4 times
-the CPU of this reader, which wakes once.
+the CPU of this reader, which wakes once. A blocking ``os.read`` with ``VMIN`` set (one
+system call per wake-up, no ``poll``; path "floor blocking read", bare) is no cheaper for
+frames over 64 bytes: Linux (5.11 on) returns it as soon as 64 bytes are in, as a 64-byte
+piece, so a 79-byte frame takes two blocking reads and two ``VMIN`` writes, and measured
+above the bare ``poll`` and reads of this reader (path "floor"), which cost about half a
+percent of a core per frame stream by themselves.
 
 Errors: the port's own exceptions pass through (``OSError`` from ``os.read``,
 ``serial.SerialException``); a failing ``termios`` call, an end of file after ``poll``
