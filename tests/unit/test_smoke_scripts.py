@@ -34,7 +34,14 @@ def test_example_drive_square(backend: str) -> None:
 
 
 def test_benchmark_oi_stream_runs() -> None:
-    out = _run("benchmarks/oi_stream.py", "--frames", "2000", "--seconds", "0.5")
+    # one run per path of the kinds there are (in this process, in a child process, the
+    # floors), the default list only: the whole set takes minutes on a loaded machine
+    out = _run(
+        "benchmarks/oi_stream.py",
+        *("--frames", "2000", "--seconds", "0.5", "--repeats", "1", "--default-only"),
+        *("--before-rev", "", "--paths", "old,two frames per wake-up,floor blocking read"),
+    )
+    assert "above the floor" in out
     assert "frames/s" in out or "frames" in out
 
 
