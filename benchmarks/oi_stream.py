@@ -66,6 +66,16 @@ Prints figures, asserts nothing. Run: ``.venv/bin/python benchmarks/oi_stream.py
    its CPU shown beside) for the latency: from the robot side writing a frame's last
    byte to the driver having published its sample (both ``time.monotonic``). Wake-ups
    are the reader's reads (and sleeps) per frame, where the path counts them.
+
+   What the floor showed (one run, default list, 5 s runs, median of 3, load 9.3 -> 7.6 on
+   the shared 2-core VM; % of one core, us per frame): old 4.74 % (711), previous 1.13 %
+   (169), new 1.23 % (184), two frames per wake-up 0.79 % (119, latency median 13.5 ms),
+   floor 0.54 % (81), floor blocking read 0.70 % (105). The wake-up and reads of one frame
+   alone cost about half of the 1 % goal; the shipped reader is ~100 us per frame of
+   Python above that, and previous and new differ by less than their run-to-run spread.
+   The figures move with the machine's state more than with the code: the shipped reader
+   read 2.1 % with the machine idle (load 0.2) and 1.1-1.3 % at loads of 7-33. Details
+   in ``firmware_notes/create_oi.md``.
 """
 
 from __future__ import annotations
