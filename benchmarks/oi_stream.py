@@ -28,8 +28,9 @@ Prints figures, asserts nothing. Run: ``.venv/bin/python benchmarks/oi_stream.py
    * ``wire-time wait``: today's decode, and after a read that leaves ``k`` bytes of a
      frame missing a sleep of ``k - 1`` byte-times less 0.5 ms, then ``os.read`` (the
      alternative evaluated, not shipped);
-   * ``before per-frame cut`` and ``previous``: the shipped reader as it was before the
-     per-frame work was cut, and just before the Python steps per frame were cut
+   * ``before per-frame cut``, ``before step cut`` and ``previous``: the shipped reader
+     as it was before the per-frame work was cut, just before the Python steps per frame
+     were cut, and just before the floor was measured and the last look-ups were cut
      (``--before-rev NAME=REV``, default :data:`BEFORE_REVS`): each revision's
      ``hwbridge`` is extracted with ``git archive`` into a temporary directory and
      measured by this script in a child process that imports it (skipped, with a note,
@@ -39,14 +40,42 @@ Prints figures, asserts nothing. Run: ``.venv/bin/python benchmarks/oi_stream.py
      the per-frame work cut: raw wire values into odometry and the mode tracker, no
      per-frame enum-keyed look-ups, the thread's CPU clock read on demand; and fewer
      Python steps per frame: the reads inline, the sample and the pose made without the
-     frozen dataclasses' ``__init__``, odometry's results in one call), measured in a
-     child process like the earlier revisions.
+     frozen dataclasses' ``__init__``, odometry's results in one call; and last, the
+     twist made without its ``__init__`` too, the reader loop's look-ups bound once per
+     thread and the counters' lock taken once per read), measured in a child process
+     like the earlier revisions;
+   * ``two frames per wake-up``: today's reader asking for one whole frame more than the
+     next frame needs (``VMIN`` of two frames; ``oi_reader_legacy.py``, in this
+     process): evaluated, not shipped, as every other frame (a bump, a cliff) is
+     published 15 ms late;
+   * ``floor``: no reader at all, the floor under any: a bare thread in a child process
+     on the same paced pty that makes only the shipped reader's system calls (``VMIN``
+     = the bytes the frame needs, ``poll``, ``os.read`` until the line is drained) and
+     no Python work beside (:func:`_measure_floor`). Every run prints each path's CPU
+     above it (us/frame): the Python work per frame, since the wake-up is the floor's;
+   * ``floor blocking read``: the one-system-call-per-wake-up alternative, bare: a
+     blocking ``os.read`` with ``VMIN`` = the bytes the frame still needs, no ``poll``.
+     Linux (5.11 on) returns a non-canonical read with ``VMIN`` over 64 once 64 bytes
+     are in, as a 64-byte piece (with ``VMIN`` left at 79 the rest of a frame would wait
+     for the next frame's bytes), so a 79-byte frame takes two blocking reads, two
+     wake-ups and two ``VMIN`` writes (79, then 15); for frames of up to 64 bytes it is
+     one read.
 
    The CPU figures are of ``--repeats`` runs per path without instrumentation; one more
    run per path stamps every published frame (a call per frame on the reader thread,
    its CPU shown beside) for the latency: from the robot side writing a frame's last
    byte to the driver having published its sample (both ``time.monotonic``). Wake-ups
    are the reader's reads (and sleeps) per frame, where the path counts them.
+
+   What the floor showed (one run, default list, 5 s runs, median of 3, load 9.3 -> 7.6 on
+   the shared 2-core VM; % of one core, us per frame): old 4.74 % (711), previous 1.13 %
+   (169), new 1.23 % (184), two frames per wake-up 0.79 % (119, latency median 13.5 ms),
+   floor 0.54 % (81), floor blocking read 0.70 % (105). The wake-up and reads of one frame
+   alone cost about half of the 1 % goal; the shipped reader is ~100 us per frame of
+   Python above that, and previous and new differ by less than their run-to-run spread.
+   The figures move with the machine's state more than with the code: the shipped reader
+   read 2.1 % with the machine idle (load 0.2) and 1.1-1.3 % at loads of 7-33. Details
+   in ``firmware_notes/create_oi.md``.
 """
 
 from __future__ import annotations
@@ -74,11 +103,13 @@ from hwbridge.create_oi import protocol as oi
 
 MODEL = oi.OIModel.CREATE_2
 #: Earlier shipped readers measured beside today's, (path name, git revision): the commit
-#: the per-frame cut started from, and the one the cut of the Python steps per frame
-#: started from (the reader just before it).
+#: the per-frame cut started from, the one the cut of the Python steps per frame started
+#: from, and the one the floor measurement and the last cuts started from (the reader
+#: just before them).
 BEFORE_REVS = (
     ("before per-frame cut", "21a1e6b9f7c99e6d84154111c33bcacb4aba95bb"),
-    ("previous", "30f9f78b14a644ee92c034335e88823134695cf5"),
+    ("before step cut", "30f9f78b14a644ee92c034335e88823134695cf5"),
+    ("previous", "309cd082e2969775d993e0da713f12de167643dc"),
 )
 #: libcreate-like Create 2 list: 30 packets, 42 data bytes, 75-byte frames.
 LC_LIKE_IDS = (
@@ -398,6 +429,133 @@ def _measure_reader(
     )
 
 
+#: Floor paths (:func:`_measure_floor`): (path name, how the bare thread waits).
+FLOOR_PATHS = (("floor", "poll"), ("floor blocking read", "read"))
+
+
+def _measure_floor(
+    ids: tuple[int, ...], chunk: int, seconds: float, kind: str, probe: bool
+) -> ReaderRun:
+    """The floor under any reader: a bare thread on the same paced pty (the port opened
+    as the driver opens it, pyserial's posix ``Serial``) that only waits and reads, no
+    decode, no sample. ``kind``:
+
+    * ``"poll"``: the shipped reader's system calls without its Python: ``VMIN`` set to
+      the bytes the frame still needs (written only when that changes), ``poll`` with
+      the port's timeout, ``os.read`` until the line is drained (a 79-byte frame comes
+      in a 64-byte piece and its rest);
+    * ``"read"``: one blocking ``os.read`` per wake-up, ``VMIN`` = the bytes the frame
+      still needs (capped at 255), no ``poll`` (the descriptor made blocking). On Linux
+      5.11 and later a read with ``VMIN`` over 64 returns a 64-byte piece once 64 bytes
+      are in, so a frame over 64 bytes takes two reads (and two ``VMIN`` writes).
+
+    The frame position is tracked by counting bytes after one frame found by a decoder
+    (a frame lost on the pty would shift it; none is). Wake-ups: the ``poll`` calls that
+    returned ready, or the blocking reads. ``probe``: decode the bytes (for the latency;
+    costs CPU, shown beside)."""
+    import select
+    import termios
+    import threading
+
+    import serial
+
+    from hwbridge.thread_cpu import ThreadCpuClock
+
+    robot = PacedRobot(ids, chunk=chunk)
+    port = serial.Serial(robot.path, 115200, timeout=0.05)
+    fd = port.fd
+    length = oi.stream_frame_length(MODEL, ids)
+    cpu = ThreadCpuClock()
+    stop = threading.Event()
+    started = threading.Event()
+    counts = {"bytes": 0, "reads": 0, "waits": 0}
+    arrivals: list[tuple[float, dict[int, int]]] = []
+
+    def set_vmin(vmin: int) -> None:
+        attrs = termios.tcgetattr(fd)
+        attrs[6][termios.VMIN] = vmin
+        attrs[6][termios.VTIME] = 0
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+    def loop() -> None:
+        # find the frame boundary once (a decoder, before the measured loop)
+        dec = oi.StreamDecoder(MODEL, ids)
+        sync = select.poll()
+        sync.register(fd, select.POLLIN)
+        set_vmin(1)
+        while not stop.is_set():
+            if sync.poll(50) and dec.feed_raw(os.read(fd, 256)):
+                break
+        pos = dec.buffered  # bytes of the next frame already taken
+        probe_dec = dec if probe else None
+        if kind == "read":
+            os.set_blocking(fd, True)
+        p = select.poll()
+        p.register(fd, select.POLLIN | select.POLLPRI | select.POLLERR | select.POLLHUP)
+        vmin = -1
+        n_bytes = reads = waits = 0
+        cpu.start()
+        started.set()
+        while not stop.is_set():
+            need = min(length - pos, 255)
+            if need != vmin:
+                set_vmin(need)
+                vmin = need
+            if kind == "read":
+                data = os.read(fd, 256)
+                reads += 1
+            else:
+                if not p.poll(50):
+                    continue
+                data = os.read(fd, 256)
+                reads += 1
+                while len(data) % 64 == 0 and data:
+                    try:
+                        more = os.read(fd, 256)
+                    except BlockingIOError:
+                        break
+                    data += more
+                    if len(more) < 64:
+                        break
+            n_bytes += len(data)
+            pos = (pos + len(data)) % length
+            counts["bytes"], counts["reads"], counts["waits"] = n_bytes, reads, waits
+            if probe_dec is not None:
+                t = time.monotonic()
+                arrivals.extend((t, raw) for raw in probe_dec.feed_raw(data))
+        cpu.stop()
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    try:
+        if not started.wait(5.0):
+            raise RuntimeError("the floor thread found no frame on the pty")
+        time.sleep(0.5)
+        cpu0, t0, c0 = cpu.seconds, time.monotonic(), dict(counts)
+        time.sleep(seconds)
+        cpu1, t1, c1 = cpu.seconds, time.monotonic(), dict(counts)
+        n0 = len(arrivals)
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)  # (the stream goes on: a blocking read returns)
+        port.close()
+        robot.close()
+    wall = t1 - t0
+    frames = max(1, (c1["bytes"] - c0["bytes"]) // length)
+    window = arrivals[n0 - frames if n0 >= frames else 0 : n0]
+    lat = robot.latencies_ms([(t, _frame_key(raw)) for t, raw in window]) or [float("nan")]
+    return ReaderRun(
+        cpu=(cpu1 - cpu0) / wall,
+        us_per_frame=(cpu1 - cpu0) / frames * 1e6,
+        fps=frames / wall,
+        corrupt=0,
+        lat50_ms=lat[len(lat) // 2],
+        lat95_ms=lat[int(0.95 * (len(lat) - 1))],
+        reads_per_frame=(c1["reads"] - c0["reads"]) / frames,
+        waits_per_frame=(c1["waits"] - c0["waits"]) / frames,
+    )
+
+
 #: The checkout this script is in (its ``hwbridge`` is the "new" path).
 _REPO = str(Path(__file__).resolve().parent.parent)
 
@@ -420,12 +578,20 @@ def _extract_tree(rev: str, into: str) -> str | None:
 
 
 def _measure_in_tree(
-    tree: str, ids: tuple[int, ...], chunk: int, seconds: float, probe: bool = True
+    tree: str,
+    ids: tuple[int, ...],
+    chunk: int,
+    seconds: float,
+    probe: bool = True,
+    floor: str = "",
 ) -> ReaderRun:
-    """:func:`_measure_reader` of the ``CreateOI`` of the ``hwbridge`` under ``tree``, run
-    by this script in a child process (``--measure-one``)."""
+    """:func:`_measure_reader` of the ``CreateOI`` of the ``hwbridge`` under ``tree``
+    (``floor``: :func:`_measure_floor` of that kind instead), run by this script in a
+    child process (``--measure-one``)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join((tree, str(Path(__file__).parent)))}
-    job = json.dumps({"ids": list(ids), "chunk": chunk, "seconds": seconds, "probe": probe})
+    job = json.dumps(
+        {"ids": list(ids), "chunk": chunk, "seconds": seconds, "probe": probe, "floor": floor}
+    )
     out = subprocess.run(
         [sys.executable, __file__, "--measure-one", job],
         env=env,
@@ -445,9 +611,11 @@ def _measure_one(job: str) -> None:
     from hwbridge.create_oi.driver import CreateOI
 
     spec = json.loads(job)
-    run = _measure_reader(
-        CreateOI, tuple(spec["ids"]), spec["chunk"], spec["seconds"], spec["probe"]
-    )
+    ids = tuple(spec["ids"])
+    if spec.get("floor"):
+        run = _measure_floor(ids, spec["chunk"], spec["seconds"], spec["floor"], spec["probe"])
+    else:
+        run = _measure_reader(CreateOI, ids, spec["chunk"], spec["seconds"], spec["probe"])
     print(json.dumps({**dataclasses.asdict(run), "hwbridge": hwbridge.__file__}))
 
 
@@ -478,10 +646,16 @@ def _bench_reader(
     default_only: bool,
     only: set[str] | None,
 ) -> None:
-    from oi_reader_legacy import LegacyReaderCreateOI, PyserialReadsCreateOI, WireWaitCreateOI
+    from oi_reader_legacy import (
+        LegacyReaderCreateOI,
+        PyserialReadsCreateOI,
+        TwoFrameCreateOI,
+        WireWaitCreateOI,
+    )
 
     from hwbridge.create_oi.driver import DEFAULT_STREAM_PACKETS, CreateOI
 
+    floors = dict(FLOOR_PATHS)
     paths: tuple[tuple[str, type | None], ...] = tuple(
         (name, cls)
         for name, cls in (
@@ -490,8 +664,10 @@ def _bench_reader(
             ("wire-time wait", WireWaitCreateOI),
             *((name, None) for name in trees),
             ("new", CreateOI),
+            ("two frames per wake-up", TwoFrameCreateOI),
+            *((name, None) for name in floors),
         )
-        if only is None or name in only or name == "new"
+        if only is None or name in only or name in ("new", "floor")
     )
     print(
         f"== driver reader thread CPU, real pty, paced at 115200 baud, {seconds:g} s per run, "
@@ -503,7 +679,13 @@ def _bench_reader(
         " today's with a sleep for the missing bytes' wire time, then os.read; new = as"
         " shipped (today's, VMIN = bytes the frame needs, poll, os.read); before per-frame"
         " cut, previous = the shipped reader at those revisions (--before-rev); the shipped"
-        " ones each in a child process; CPU of runs without the latency probe"
+        " ones each in a child process; floor = a bare thread doing only the shipped"
+        " reader's poll and reads (no Python work), floor blocking read = blocking"
+        " os.read, VMIN = bytes the frame needs, no poll (VMIN over 64 returns a 64-B"
+        " piece: two reads per 79-B frame), each in a child process; two frames per"
+        " wake-up = today's with VMIN of two frames (not shipped: every other frame 15 ms"
+        " late); CPU of runs without"
+        " the latency probe"
     )
     cases = (
         ("default list", tuple(DEFAULT_STREAM_PACKETS[MODEL]), 8),
@@ -519,7 +701,9 @@ def _bench_reader(
             probe = k == repeats
             order = paths[k % len(paths) :] + paths[: k % len(paths)]
             for name, cls in order:
-                if cls is None:
+                if name in floors:
+                    run = _measure_in_tree(_REPO, ids, chunk, seconds, probe, floors[name])
+                elif cls is None:
                     run = _measure_in_tree(trees[name], ids, chunk, seconds, probe)
                 elif name == "new":
                     # in a child process too, as the earlier revisions are: a fresh
@@ -560,6 +744,16 @@ def _bench_reader(
                 "      CPU / old: "
                 + ", ".join(f"{name} {med[name].cpu / base:.2f}" for name, _ in paths[1:])
             )
+        floor = med["floor"]
+        print(
+            "      above the floor (the bare poll + reads): "
+            + ", ".join(
+                f"{name} +{med[name].us_per_frame - floor.us_per_frame:.0f} us/frame "
+                f"(+{med[name].cpu - floor.cpu:.2%})"
+                for name, _ in paths
+                if name not in floors
+            )
+        )
         for name in trees:
             before = med[name]
             print(
@@ -580,7 +774,8 @@ def main() -> None:
         " default: " + ", ".join(f"{n}={r[:12]}" for n, r in BEFORE_REVS) + "; '' for none)",
     )
     parser.add_argument(
-        "--paths", help="comma-separated reader paths to run (default: all; 'new' always)"
+        "--paths",
+        help="comma-separated reader paths to run (default: all; 'new' and 'floor' always)",
     )
     parser.add_argument("--no-decoder", action="store_true", help="skip the decoder part")
     parser.add_argument(
