@@ -265,3 +265,45 @@ def test_table_lookups_are_np_interp_bit_for_bit() -> None:
     for x in (-1.0, 0.0, 0.5, 1.0, 1.5, 2.0, 3.0, math.nan):
         got, want = _interp(x, xs_rep, ys_rep), float(np.interp(x, xs_rep, ys_rep))
         assert got == want or (math.isnan(got) and math.isnan(want))
+
+
+def _cue_stream(physics_hz: float) -> list[tuple[float, ...]]:
+    """Modelled cues of a still Husky at a 10 Hz control rate for 8 s in a ``physics_hz``
+    world: a caller who calls 1.2 s in every 3 s, a pair talking in turn, a walker crossing
+    the view; per tick the stamp and every detection's range, bearing and power."""
+    from hwbridge.sim.person import Walker
+
+    with SimWorld(seed=4, renderer="tiny", physics_hz=physics_hz) as w:
+        robot = husky(w)
+        caller = Person(w, 5.5, -1.0, math.pi, appearance=Appearance(height_m=1.7))
+        caller.add_voice(70.0, active=lambda t: (t - 0.3) % 3.0 < 1.2)
+        a = Person(w, 6.0, 0.7, -math.pi / 2)
+        b = Person(w, 6.0, 1.6, math.pi / 2)
+        a.add_voice(62.0, active=lambda t: t % 6.0 < 2.2)
+        b.add_voice(62.0, active=lambda t: (t - 3.0) % 6.0 < 2.2)
+        walker = Person(w, 3.5, -3.0, math.pi / 2)
+        Walker(w, walker, [(3.5, -3.0), (3.5, 3.0)], speed_m_s=0.6)
+        src = ModelledCues.for_scene(
+            world=w, robot=robot, people=[caller, a, b, walker], seed=11
+        )
+        out: list[tuple[float, ...]] = []
+        for _ in range(80):
+            w.run_for(0.1)
+            c = src.observe(robot, w.now())
+            row: list[float] = [c.stamp_s]
+            row += [v for leg in c.legs for v in (leg.range_m, leg.bearing_rad)]
+            row += [v for t in c.torsos for v in (t.range_m, t.bearing_rad)]
+            row += [v for s in c.sounds for v in (s.bearing_rad, s.power, float(s.latched))]
+            out.append(tuple(row))
+        return out
+
+
+def test_the_physics_rate_does_not_change_the_modelled_cues() -> None:
+    """Detections are drawn per sample of simulated time, never per physics step: at 60 Hz
+    a still robot gets the detections it gets at 240 Hz, draw for draw (the same count in
+    every tick; values within the micrometres the robot settles differently on its tyres)."""
+    fast, slow = _cue_stream(240.0), _cue_stream(60.0)
+    assert [len(r) for r in fast] == [len(r) for r in slow]
+    assert sum(len(r) > 1 for r in fast) > 60  # most ticks carry detections
+    for r240, r60 in zip(fast, slow, strict=True):
+        assert r60 == pytest.approx(r240, abs=1e-3)
