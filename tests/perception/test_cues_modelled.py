@@ -283,9 +283,7 @@ def _cue_stream(physics_hz: float) -> list[tuple[float, ...]]:
         b.add_voice(62.0, active=lambda t: (t - 3.0) % 6.0 < 2.2)
         walker = Person(w, 3.5, -3.0, math.pi / 2)
         Walker(w, walker, [(3.5, -3.0), (3.5, 3.0)], speed_m_s=0.6)
-        src = ModelledCues.for_scene(
-            world=w, robot=robot, people=[caller, a, b, walker], seed=11
-        )
+        src = ModelledCues.for_scene(world=w, robot=robot, people=[caller, a, b, walker], seed=11)
         out: list[tuple[float, ...]] = []
         for _ in range(80):
             w.run_for(0.1)
