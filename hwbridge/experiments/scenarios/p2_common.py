@@ -99,12 +99,13 @@ COMMON_PARAMS: dict[str, ParamValue] = {
     "voice_db_spl": 65.0,
     "odom_noise": True,
     "renderer": "tiny",
-    # 240 Hz. 60 Hz is 2.6x faster and the Husky's straight runs and turns on the spot
-    # measure as at 240 Hz, but its arcs do not (firmware_notes/sim_fidelity.md, "Physics
-    # rate"), and Exp D's 34 users fall monotonically with the rate (24, 21, 18 successes at
-    # 240, 120, 60 Hz, seed 0, all extra failures "went to the chatting bystander"): a rate
-    # dependence not yet explained, so the validated rate stays the default
-    # (docs/experiments.md, "Physics rate and Exp D").
+    # 240 Hz, the rate the experiments' figures were measured at. 60 Hz is 2.6x faster; the
+    # Husky's straight runs and turns on the spot measure as at 240 Hz, its arcs differ by a
+    # few points of path speed (firmware_notes/sim_fidelity.md, "Physics rate"). The modelled
+    # cues are drawn per sample of sim time, not per step (tested), and Exp A is identical at
+    # 60 Hz; Exp D's seed-0 fall with the rate (24, 21, 18 of 34 at 240, 120, 60 Hz) is one
+    # seed's chance, not a dependence (480 Hz gives 20, other seeds go either way; pooled
+    # figures in docs/experiments.md, "Physics rate and Exp D").
     "physics_hz": 240.0,
     "physics_substeps": 1,
 }
