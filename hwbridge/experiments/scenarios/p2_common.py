@@ -99,14 +99,14 @@ COMMON_PARAMS: dict[str, ParamValue] = {
     "voice_db_spl": 65.0,
     "odom_noise": True,
     "renderer": "tiny",
-    # 240 Hz, the rate the experiments' figures were measured at. 60 Hz is 2.6x faster; the
-    # Husky's straight runs and turns on the spot measure as at 240 Hz, its arcs differ by a
-    # few points of path speed (firmware_notes/sim_fidelity.md, "Physics rate"). The modelled
-    # cues are drawn per sample of sim time, not per step (tested), and Exp A is identical at
-    # 60 Hz; Exp D's seed-0 fall with the rate (24, 21, 18 of 34 at 240, 120, 60 Hz) is one
-    # seed's chance, not a dependence (480 Hz gives 20, other seeds go either way; pooled
-    # figures in docs/experiments.md, "Physics rate and Exp D").
-    "physics_hz": 240.0,
+    # 60 Hz (was 240 Hz until 2026-12-17), 2.6x faster. The Husky's straight runs and turns on
+    # the spot measure as at 240 Hz, its arcs differ by a few points of path speed and its
+    # body leads a command change by ~6 ms (firmware_notes/sim_fidelity.md, "Physics rate").
+    # The modelled cues are drawn per sample of sim time, not per step (tested), Exp A is
+    # identical at 60 Hz, and Exp D pooled over ten seeds gives the same figure at both rates
+    # (219/340 at 240 Hz, 217/340 at 60 Hz; seed 0's 24, 21, 18 of 34 at 240, 120, 60 Hz was
+    # chance: docs/experiments.md, "Physics rate and Exp D"). 240 Hz: -p physics_hz=240.
+    "physics_hz": 60.0,
     "physics_substeps": 1,
 }
 
