@@ -60,8 +60,8 @@ def register(top: Any) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("gesture-model"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    p.add_argument("--train-users", type=int, default=30, help="training users (default 30)")
-    p.add_argument("--test-users", type=int, default=10, help="held-out users (default 10)")
+    p.add_argument("--train-users", type=int, default=48, help="training users (default 48)")
+    p.add_argument("--test-users", type=int, default=20, help="held-out users (default 20)")
     p.add_argument("--rounds", type=int, default=150, help="boosting rounds (default 150)")
     p.add_argument(
         "--threshold",
@@ -133,7 +133,7 @@ def train_gesture_command(args: argparse.Namespace) -> int:
         train = GestureDataset.load(str(args.data_dir / "gesture_train_data.npz"))
         test = GestureDataset.load(str(args.data_dir / "gesture_test_data.npz"))
         want = (args.train_users, args.test_users)
-        got = (len(set(train.user.tolist())), len(set(test.user.tolist())))
+        got = (train.users_drawn, test.users_drawn)
         if got != want or args.window_frames not in train.x:
             sys.stderr.write(f"{args.data_dir}: datasets do not match the arguments\n")
             return 2

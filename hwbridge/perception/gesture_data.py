@@ -2,10 +2,10 @@
 seen by a simulated Create's laptop camera, turned into paper 1's motion features.
 
 Each :class:`SimUser` is drawn from a seeded generator (:func:`draw_user`): distance from the
-robot 2-4 m, bearing off the camera axis +-10 deg, height 1.55-1.95 m and clothes
-(:func:`hwbridge.sim.person.random_appearance`), wave frequency 1.0-2.0 Hz and amplitude
-20-40 deg (arm speed), and the light's direction (up to 35 deg off vertical, any azimuth).
-For each user three sequences are rendered through a
+robot 1-4 m (paper 1's working range), bearing off the camera axis +-10 deg, height
+1.55-1.95 m and clothes (:func:`hwbridge.sim.person.random_appearance`), wave frequency
+1.0-2.0 Hz and amplitude 20-40 deg (arm speed), and the light's direction (up to 35 deg off
+vertical, any azimuth). For each user three sequences are rendered through a
 :class:`~hwbridge.sim.camera.SimCamera` on a Create's camera mount (0.30 m up, 30 deg up,
 60 deg wide, 30 fps): waving the left hand, waving the right hand, and idling (looking at
 the robot with small head movements); in every sequence the user's body sways sideways
@@ -13,11 +13,16 @@ a little (weight shifting). The user looks at the robot throughout (it is the
 selected one). Features are computed with :class:`~hwbridge.perception.gesture.MotionFeatures`
 at chosen times after the wave starts, for one or more window lengths ``k``.
 
-Why 2 m and not 1 m: the range was chosen when the Create's camera was tilted 20 deg up,
-which lost a 1.75 m user's face above the frame closer than ~1.6 m. At the shipped 30 deg
-the face is in view from ~1.2 m (1.0-1.4 m by height), so nearer users could be trained
-on; the runtime calibration (``hwbridge calibrate p1-perception``) measures the model at
-1-1.5 m as it is.
+Close in, the camera (tilted 30 deg up) loses the face above the frame: a user closer
+than ~1.0-1.4 m (by height) has no face in view, so no rectangle and no decision at run
+time. A feature vector is therefore only taken while the ground-truth face box lies wholly
+inside the image (a Haar cascade needs the whole face); query times when it does not are
+dropped and counted (:attr:`GestureDataset.out_of_view`), and a user whose face is out of
+view from the start is not rendered at all (:attr:`GestureDataset.users_without_samples`).
+Where the face is in view the waving arm stays in the 30 deg frame (the forearm's top comes
+near the upper edge only for short users at ~1 m); the part of the user rectangle above
+the image is zero, as at run time. Until 2026-12 the range was 2-4 m, chosen at the
+earlier 20 deg tilt; the model then missed every wave at 1.25 m.
 
 Choices made for cost (2 shared cores), each stated in the training report:
 
@@ -55,6 +60,7 @@ from hwbridge.sim.robot import LAPTOP_CAMERA_HFOV_RAD
 from hwbridge.sim.world import RendererName, SimWorld
 
 __all__ = [
+    "DISTANCE_RANGE_M",
     "GestureDataParams",
     "GestureDataset",
     "SimUser",
@@ -64,6 +70,9 @@ __all__ = [
 ]
 
 Vec3 = tuple[float, float, float]
+
+#: distance of a drawn user from the camera robot, metres (uniform)
+DISTANCE_RANGE_M = (1.0, 4.0)
 
 
 @dataclass(frozen=True)
@@ -89,7 +98,7 @@ def draw_user(rng: np.random.Generator, user_id: int) -> SimUser:
     az = rng.uniform(-math.pi, math.pi)
     return SimUser(
         user_id=user_id,
-        distance_m=float(rng.uniform(2.0, 4.0)),
+        distance_m=float(rng.uniform(DISTANCE_RANGE_M[0], DISTANCE_RANGE_M[1])),
         bearing_rad=float(rng.uniform(-math.radians(10), math.radians(10))),
         appearance=random_appearance(rng),
         wave_hz=float(rng.uniform(1.0, 2.0)),
@@ -145,21 +154,45 @@ class GestureDataParams:
 @dataclass
 class GestureDataset:
     """Feature vectors with labels: ``x[k]`` (n, d) per window length ``k``; per row the
-    ``label``, ``user`` id and time after the wave started ``t_s``. A row of ``x[k]`` is NaN
-    when, at that time, fewer than ``k`` frames had been seen (no decision possible)."""
+    ``label``, ``user`` id, time after the wave started ``t_s`` and the user's distance
+    ``distance_m`` (NaN in datasets saved before it was recorded). A row of ``x[k]`` is NaN
+    when, at that time, fewer than ``k`` frames had been seen (no decision possible).
+
+    ``out_of_view`` counts query times dropped because the face box was not wholly in the
+    image; ``users_without_samples`` counts users who gave no row at all (face never in
+    view), so that the users drawn are ``len(set(user)) + users_without_samples``."""
 
     x: dict[int, npt.NDArray[np.float32]]
     label: npt.NDArray[np.str_]
     user: npt.NDArray[np.int64]
     t_s: npt.NDArray[np.float64]
+    distance_m: npt.NDArray[np.float64] | None = None
+    out_of_view: int = 0
+    users_without_samples: int = 0
+
+    def __post_init__(self) -> None:
+        if self.distance_m is None:
+            self.distance_m = np.full(len(self.label), np.nan)
 
     def __len__(self) -> int:
         return len(self.label)
 
+    @property
+    def users_drawn(self) -> int:
+        """Users rendered (or skipped), with or without rows."""
+        return len(set(self.user.tolist())) + self.users_without_samples
+
     def save(self, path: str) -> None:
         """Write to ``.npz``."""
         arrays: dict[str, npt.NDArray[Any]] = {f"x_{k}": v for k, v in self.x.items()}
-        arrays.update(label=self.label, user=self.user, t_s=self.t_s)
+        assert self.distance_m is not None
+        arrays.update(
+            label=self.label,
+            user=self.user,
+            t_s=self.t_s,
+            distance_m=self.distance_m,
+            counts=np.asarray([self.out_of_view, self.users_without_samples], np.int64),
+        )
         np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
 
     @classmethod
@@ -167,7 +200,9 @@ class GestureDataset:
         """Read what :meth:`save` wrote."""
         with np.load(path, allow_pickle=False) as z:
             x = {int(n[2:]): z[n] for n in z.files if n.startswith("x_")}
-            return cls(x, z["label"], z["user"], z["t_s"])
+            dist = z["distance_m"] if "distance_m" in z.files else None
+            counts = z["counts"].tolist() if "counts" in z.files else [0, 0]
+            return cls(x, z["label"], z["user"], z["t_s"], dist, int(counts[0]), int(counts[1]))
 
 
 class _Stage:
@@ -183,6 +218,16 @@ class _Stage:
         self.world.close()
 
 
+def _face_in_view(box: tuple[float, float, float] | None, width: int, height: int) -> bool:
+    """Whether a ``(u, v, side_px)`` face box lies wholly inside a ``width`` x ``height``
+    image (a Haar cascade finds only whole faces)."""
+    if box is None:
+        return False
+    u, v, side = box
+    h = 0.5 * side
+    return u - h >= 0.0 and v - h >= 0.0 and u + h <= width and v + h <= height
+
+
 def _sequence(
     stage: _Stage,
     user: SimUser,
@@ -190,7 +235,9 @@ def _sequence(
     rng: np.random.Generator,
     cam: SimCamera,
     person: Person,
-) -> tuple[list[dict[int, npt.NDArray[np.float32]]], list[float]]:
+) -> tuple[list[dict[int, npt.NDArray[np.float32]]], list[float], int]:
+    """Render one sequence; the feature rows, their query times and the number of query
+    times dropped because the face was not wholly in view."""
     p = stage.params
     world = stage.world
     kmax = max(p.window_frames)
@@ -199,9 +246,7 @@ def _sequence(
     t0 = world.now() + p.lead_s
     if gesture != NONE:
         side: Literal["left", "right"] = "left" if gesture == WAVE_LEFT else "right"
-        person.wave(
-            side, t0, frequency_hz=user.wave_hz, amplitude_rad=user.wave_amplitude_rad
-        )
+        person.wave(side, t0, frequency_hz=user.wave_hz, amplitude_rad=user.wave_amplitude_rad)
     cam_pos, _ = cam.pose()
     phase = rng.uniform(0.0, 2.0 * math.pi)
     bx, by, byaw = person.pose()
@@ -210,6 +255,7 @@ def _sequence(
     out: list[dict[int, npt.NDArray[np.float32]]] = []
     times: list[float] = []
     qi = 0
+    dropped = 0
     while qi < len(queries):
         t = world.now()
         sway = user.idle_sway_m * math.sin(2.0 * math.pi * user.idle_sway_hz * t + phase)
@@ -221,7 +267,10 @@ def _sequence(
         rel = world.now() - t0
         if rel + 0.5 * frame_s >= queries[qi]:
             box = person.face_box_px(cam)
-            if box is not None:
+            if not _face_in_view(box, p.width, p.height):
+                dropped += 1
+            else:
+                assert box is not None
                 u, v, side_px = box
                 j = p.box_jitter
                 s = side_px * (1.0 + j * rng.uniform(-1.0, 1.0))
@@ -241,7 +290,7 @@ def _sequence(
     person.stop_waving(world.now())
     person.set_pose(bx, by, byaw)
     world.step(round(0.6 / world.dt))  # let the arm come down before the next sequence
-    return out, times
+    return out, times, dropped
 
 
 def generate(
@@ -263,6 +312,9 @@ def generate(
     labels: list[str] = []
     ids: list[int] = []
     ts: list[float] = []
+    dists: list[float] = []
+    out_of_view = 0
+    skipped_users = 0
     try:
         for n, user in enumerate(users):
             rng = np.random.default_rng([seed, 7, user.user_id])
@@ -286,14 +338,26 @@ def generate(
                 name=f"user{user.user_id}",
             )
             try:
-                for g in gestures:
-                    feats, times = _sequence(stage, user, g, rng, cam, person)
+                cam_pos, _ = cam.pose()
+                person.look_at(*cam_pos)
+                if not _face_in_view(person.face_box_px(cam), p.width, p.height):
+                    # too close for this height: the face is above the frame, no decision
+                    # is ever taken at run time, so nothing to learn (counted, not rendered)
+                    skipped_users += 1
+                    out_of_view += len(gestures) * len(p.query_s)
+                    todo: Sequence[str] = ()
+                else:
+                    todo = gestures
+                for g in todo:
+                    feats, times, dropped = _sequence(stage, user, g, rng, cam, person)
+                    out_of_view += dropped
                     for f, t in zip(feats, times, strict=True):
                         for k in p.window_frames:
                             xs[k].append(f[k])
                         labels.append(g)
                         ids.append(user.user_id)
                         ts.append(t)
+                        dists.append(user.distance_m)
             finally:
                 person.remove()
                 cam.close()
@@ -307,5 +371,7 @@ def generate(
         np.asarray(labels, dtype=np.str_),
         np.asarray(ids, dtype=np.int64),
         np.asarray(ts, dtype=np.float64),
+        np.asarray(dists, dtype=np.float64),
+        out_of_view=out_of_view,
+        users_without_samples=skipped_users,
     )
-

@@ -18,12 +18,23 @@ import numpy.typing as npt
 
 from hwbridge.perception.adaboost import AdaBoostMH
 from hwbridge.perception.gesture import GESTURE_CLASSES, NONE
-from hwbridge.perception.gesture_data import GestureDataParams, GestureDataset
+from hwbridge.perception.gesture_data import DISTANCE_RANGE_M, GestureDataParams, GestureDataset
 
-__all__ = ["GestureMetrics", "TrainReport", "evaluate", "train_and_report", "train_model"]
+__all__ = [
+    "DISTANCE_BANDS_M",
+    "GestureMetrics",
+    "TrainReport",
+    "evaluate",
+    "evaluate_by_distance",
+    "train_and_report",
+    "train_model",
+]
 
 MODEL_NAME = "gesture_adaboost.npz"
 REPORT_NAME = "gesture_adaboost_report.md"
+
+#: distance bands of the per-distance held-out figures, metres, ``[lo, hi)``
+DISTANCE_BANDS_M: tuple[tuple[float, float], ...] = ((1.0, 1.5), (1.5, 2.0), (2.0, 3.0), (3.0, 4.0))
 
 
 @dataclass(frozen=True)
@@ -75,6 +86,24 @@ def evaluate(
         confusion_argmax=_confusion(truth, arg),
         confusion_at_threshold=_confusion(truth, thr),
     )
+
+
+def evaluate_by_distance(
+    model: AdaBoostMH,
+    data: GestureDataset,
+    k: int,
+    bands: Sequence[tuple[float, float]] = DISTANCE_BANDS_M,
+) -> list[tuple[tuple[float, float], int, GestureMetrics]]:
+    """:func:`evaluate` on the rows of ``data`` (window ``k``) whose user stands in each
+    ``[lo, hi)`` band: ``(band, users, metrics)``; bands without rows are left out."""
+    dist = np.asarray(data.distance_m, dtype=np.float64)
+    out = []
+    for lo, hi in bands:
+        sel = (dist >= lo) & (dist < hi)
+        if sel.any():
+            users = len(set(data.user[sel].tolist()))
+            out.append(((lo, hi), users, evaluate(model, data.x[k][sel], list(data.label[sel]))))
+    return out
 
 
 def train_model(
@@ -153,6 +182,7 @@ def train_and_report(
     )
     fit_s = time.monotonic() - t0
     held = evaluate(model, test.x[k], list(test.label))
+    by_dist = evaluate_by_distance(model, test, k)
     tr = evaluate(model, train.x[k], list(train.label))
     n_train_users = len(set(train.user.tolist()))
     n_test_users = len(set(test.user.tolist()))
@@ -169,7 +199,13 @@ def train_and_report(
         "query_s": list(params.query_s),
         "box_jitter": params.box_jitter,
         "renderer_asked": params.renderer,
+        "distance_m": list(DISTANCE_RANGE_M),
+        "out_of_view": [train.out_of_view, test.out_of_view],
+        "users_without_samples": [train.users_without_samples, test.users_without_samples],
         "held_out": asdict(held),
+        "held_out_by_distance": [
+            {"band_m": list(b), "users": u, **asdict(m)} for b, u, m in by_dist
+        ],
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     model_path = out_dir / MODEL_NAME
@@ -192,6 +228,13 @@ def train_and_report(
 
     tilt_deg = -math.degrees(CREATE_SPECS["create2"].camera_pitch_rad)
     chans = ", ".join(str(int(c)) for c in ch)
+    bands = "".join(
+        f"| {lo:.1f}-{hi:.1f} | {u} | {m.n} | {100 * m.accuracy_argmax:.1f} | "
+        f"{100 * m.accuracy_at_threshold:.1f} | {100 * m.command_precision:.1f} | "
+        f"{100 * m.command_recall:.1f} | {m.wrong_commands} |\n"
+        for (lo, hi), u, m in by_dist
+    )
+    dlo, dhi = DISTANCE_RANGE_M
     text = f"""# Gesture classifier (AdaBoost.MH): training report
 
 Written by `{command}` on {datetime.date.today().isoformat()}. Running the same command again
@@ -205,14 +248,19 @@ gives the same users and frames (seeded) on the same renderer.
 
 - Users: {n_train_users} training, {n_test_users} held out: different seeded people
   (`draw_users(seed={seed}, split=0 or 1, n)`), each rendered waving the left hand, waving
-  the right hand and idling. Distance 2-4 m, bearing +-10 deg, height 1.55-1.95 m, random
-  clothes, wave 1-2 Hz and 20-40 deg, light up to 35 deg off vertical, head and body sway
-  0-0.15 m.
+  the right hand and idling. Distance {dlo:g}-{dhi:g} m, bearing +-10 deg, height
+  1.55-1.95 m, random clothes, wave 1-2 Hz and 20-40 deg, light up to 35 deg off
+  vertical, head and body sway 0-0.15 m.
 - Camera: a simulated Create's laptop camera (0.30 m up, tilted {tilt_deg:.0f} deg up, 60 deg HFOV,
   {params.fps_hz:.0f} fps), rendered at {params.width}x{params.height} (the flow width of
   the feature pipeline).
 - Samples: one feature vector at each of {times} after the wave starts (the arm rises in
   0.5 s), window k = {k} frames: {len(train)} training, {len(test)} held out.
+- A sample is taken only while the face box lies wholly in the image (at run time no face,
+  no decision): {train.out_of_view} training and {test.out_of_view} held-out query times
+  were dropped for it, {train.users_without_samples} training and
+  {test.users_without_samples} held-out users (standing closest, faces above the frame)
+  gave no sample and are not counted above.
 - The user rectangle is placed from the ground-truth face box, jittered by
   {100 * params.box_jitter:.0f} % of the face size (position and size), standing in for the
   tracked Haar face.
@@ -226,6 +274,12 @@ gives the same users and frames (seeded) on the same renderer.
   **{100 * held.command_precision:.1f} %**, command recall
   {100 * held.command_recall:.1f} %, wrong commands {held.wrong_commands}.
 
+Per distance band (held-out users standing at ``lo <= d < hi`` m; accuracies and command
+precision/recall in %, at the threshold unless marked argmax):
+
+| distance, m | users | samples | accuracy (argmax) | accuracy | precision | recall | wrong |
+|---|---|---|---|---|---|---|---|
+{bands}
 Confusion matrix, argmax:
 
 {_matrix_md(held.confusion_argmax)}
