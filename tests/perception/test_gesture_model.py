@@ -4,6 +4,7 @@ Haar-tracked faces in 640x480 frames from a simulated Create's camera."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -53,6 +54,21 @@ def test_shipped_model_on_fresh_users(classifier: GestureClassifier) -> None:
     params = GestureDataParams(query_s=(1.2, 1.8), window_frames=(30,))
     ds = generate(users, params, seed=5)
     assert len(ds) == 12
+    m = evaluate(classifier.model, ds.x[30], list(ds.label))
+    assert m.accuracy_argmax >= ACCURACY_FLOOR, m
+    assert m.command_precision >= PRECISION_FLOOR, m
+    assert m.command_recall > 0.5, m
+
+
+def test_shipped_model_close_in(classifier: GestureClassifier) -> None:
+    """A fresh user 1.3 m away, where the camera (30 deg up) looks steeply up at the face:
+    the model trained on 2-4 m only decided none of these waves; the 1-4 m one must."""
+    (user,) = draw_users(seed=20261217, split=2, n=1)
+    user = dataclasses.replace(user, distance_m=1.3)
+    params = GestureDataParams(query_s=(1.2, 1.8), window_frames=(30,))
+    ds = generate([user], params, seed=5)
+    assert len(ds) == 6 and ds.out_of_view == 0  # the face is in view at 1.3 m
+    assert np.all(ds.distance_m == 1.3)
     m = evaluate(classifier.model, ds.x[30], list(ds.label))
     assert m.accuracy_argmax >= ACCURACY_FLOOR, m
     assert m.command_precision >= PRECISION_FLOOR, m
