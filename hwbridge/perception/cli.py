@@ -61,7 +61,7 @@ def register(top: Any) -> None:
     p.add_argument("--out", type=Path, default=Path("gesture-model"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--train-users", type=int, default=48, help="training users (default 48)")
-    p.add_argument("--test-users", type=int, default=20, help="held-out users (default 20)")
+    p.add_argument("--test-users", type=int, default=40, help="held-out users (default 40)")
     p.add_argument("--rounds", type=int, default=150, help="boosting rounds (default 150)")
     p.add_argument(
         "--threshold",
