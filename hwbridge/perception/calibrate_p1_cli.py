@@ -68,8 +68,9 @@ class CalibrationParams:
     face_reps: int = 4
     face_frames: int = 4
     redraws: int = 8
-    #: 1.0-1.25 m: the waving hand sweeps out of the frame's sides (it goes ~0.65 m beside
-    #: the face; the frame is 1.15 m wide at 1 m), as paper 1 saw for users too close
+    #: 1.0-1.25 m: where paper 1 lost close users' waves; in the sim the hand stays in the
+    #: frame wherever the whole face is (docs/perception_p1.md sections 5 and 7), so these
+    #: rows measure the classifier close in
     gesture_distances_m: tuple[float, ...] = (1.0, 1.25, 1.5, 2.0, 3.0, 3.5, 4.0)
     gesture_reps: int = 2
     idle_s: float = 4.0
