@@ -11,7 +11,9 @@ rectangle by ``groupRectangles``; a cluster is kept when its count exceeds
 :class:`HaarFaceDetector` runs the cascade on one frame; :class:`FaceScorer` adds the Kalman
 face tracker of :mod:`hwbridge.perception.face_tracker`, so that the score reported for a
 frame is that of the *tracked* user's face, not of whatever cluster happens to be largest in
-that frame (a poster, a pattern in a wall, a one-frame false alarm).
+that frame (a poster, a pattern in a wall, a one-frame false alarm). While it tracks the
+user's face it searches only around it (:meth:`HaarFaceDetector.detect_region`, on
+:mod:`hwbridge.perception.haar_scan`), which gives that face the whole frame's count.
 
 Parameters and their sources are in :class:`HaarFaceParams`. Requires OpenCV 4.x
 (``opencv-python(-headless)<5``): OpenCV 5 moved the cascade classifier to contrib and ships
@@ -34,11 +36,13 @@ import numpy.typing as npt
 
 from hwbridge.errors import BackendNotAvailable, InvalidCommand
 from hwbridge.perception.face_tracker import FaceTracker, FaceTrackerParams, TrackedFace
+from hwbridge.perception.haar_scan import LevelCoverage, PyramidLevel, pyramid_levels, scan_rows
 from hwbridge.types import Image
 
 __all__ = [
     "FaceDetection",
     "FaceObservation",
+    "FaceRegion",
     "FaceScorer",
     "HaarFaceDetector",
     "HaarFaceParams",
@@ -101,6 +105,18 @@ class HaarFaceParams:
       pass, the rows within this many face sizes of each tracked face that is small
       enough for the pass (predicted to the frame's stamp by the tracker), so a far face
       stays scored when it leaves the band.
+    * ``roi_margin_faces = 2.0``, ``roi_size_ratio = 3.0``, ``full_search_every = 10``:
+      while the user's face is tracked and was detected in the previous frame,
+      :class:`FaceScorer` searches only the rows within ``roi_margin_faces`` face sizes of
+      the face predicted by the tracker, with windows from ``1 / roi_size_ratio`` to
+      ``roi_size_ratio`` times its size (both passes), and the whole frame every
+      ``full_search_every``-th frame, when the track is lost, and whenever a cluster of
+      the region could have members outside it (:meth:`HaarFaceDetector.detect_region`).
+      The region's raw hits are the whole search's, window for window
+      (:mod:`hwbridge.perception.haar_scan`), so the tracked face's neighbour count is
+      the same as the whole frame's; what the region does not see are other faces and
+      false alarms away from the user, which only feed the tracker's other candidates.
+      ``full_search_every = 1`` searches every frame whole.
     """
 
     cascade: str = "haarcascade_frontalface_default.xml"
@@ -113,6 +129,9 @@ class HaarFaceParams:
     small_face_upscale: float | None = 2.0
     small_face_band_v: tuple[float, float] | None = (0.45, 0.95)
     small_face_track_margin: float = 2.5
+    roi_margin_faces: float = 2.0
+    roi_size_ratio: float = 3.0
+    full_search_every: int = 10
 
     def __post_init__(self) -> None:
         if not (self.scale_factor > 1.0):
@@ -135,6 +154,13 @@ class HaarFaceParams:
             raise InvalidCommand(
                 f"small_face_track_margin {self.small_face_track_margin!r} must be >= 0"
             )
+        if not (self.roi_margin_faces >= 1.0 and self.roi_size_ratio >= 1.5):
+            raise InvalidCommand(
+                f"roi_margin_faces {self.roi_margin_faces!r} must be >= 1 and "
+                f"roi_size_ratio {self.roi_size_ratio!r} >= 1.5"
+            )
+        if self.full_search_every < 1:
+            raise InvalidCommand(f"full_search_every {self.full_search_every!r} must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -157,6 +183,16 @@ class FaceDetection:
     def size(self) -> float:
         """Box side (mean of width and height), pixels."""
         return 0.5 * (self.w + self.h)
+
+
+@dataclass(frozen=True)
+class FaceRegion:
+    """Where a face is expected in a frame: centre ``(u, v)`` and side, frame pixels (the
+    tracker's prediction); :meth:`HaarFaceDetector.detect_region` searches around it."""
+
+    u_px: float
+    v_px: float
+    size_px: float
 
 
 def cascade_path(name: str) -> Path:
@@ -241,6 +277,38 @@ class HaarFaceDetector:
             band: search :attr:`HaarFaceParams.small_face_band_v`; ``False``: only
                 ``small_face_rows``.
         """
+        grey, scale = self._grey(image)
+        p = self.params
+        max_size = p.max_size_px if p.max_size_px is not None else (0, 0)
+        if p.small_face_upscale is None:
+            rects, counts = self._cascade.detectMultiScale2(
+                grey,
+                scaleFactor=p.scale_factor,
+                minNeighbors=p.min_neighbors,
+                minSize=p.min_size_px,
+                maxSize=max_size,
+            )
+        else:
+            rects, counts = self._two_pass(
+                grey, [(a / scale, b / scale) for a, b in small_face_rows], band
+            )
+        return self._detections(rects, counts, scale)
+
+    @staticmethod
+    def _detections(
+        rects: Sequence[Sequence[int]], counts: Sequence[int], scale: float
+    ) -> list[FaceDetection]:
+        out = [
+            FaceDetection(
+                float(x) * scale, float(y) * scale, float(w) * scale, float(h) * scale, int(n)
+            )
+            for (x, y, w, h), n in zip(rects, counts, strict=True)
+        ]
+        out.sort(key=lambda d: -d.neighbors)
+        return out
+
+    def _grey(self, image: Image | npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.uint8], float]:
+        """The image the cascade searches and its downscale (frame pixels per its pixel)."""
         data = image.data if isinstance(image, Image) else np.asarray(image)
         if data.ndim == 3:
             grey = cv2.cvtColor(data, cv2.COLOR_BGR2GRAY)
@@ -256,27 +324,109 @@ class HaarFaceDetector:
             grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
         if p.equalize_histogram:
             grey = cv2.equalizeHist(grey)
-        max_size = p.max_size_px if p.max_size_px is not None else (0, 0)
-        if p.small_face_upscale is None:
-            rects, counts = self._cascade.detectMultiScale2(
-                grey,
-                scaleFactor=p.scale_factor,
-                minNeighbors=p.min_neighbors,
-                minSize=p.min_size_px,
-                maxSize=max_size,
-            )
-        else:
-            rects, counts = self._two_pass(
-                grey, [(a / scale, b / scale) for a, b in small_face_rows], band
-            )
-        out = [
-            FaceDetection(
-                float(x) * scale, float(y) * scale, float(w) * scale, float(h) * scale, int(n)
-            )
-            for (x, y, w, h), n in zip(rects, counts, strict=True)
-        ]
-        out.sort(key=lambda d: -d.neighbors)
-        return out
+        return np.asarray(grey, dtype=np.uint8), scale
+
+    @functools.lru_cache(maxsize=16)  # noqa: B019 (one detector per scorer, few sizes)
+    def _levels(
+        self, size: tuple[int, int], min_size: tuple[int, int], max_size: tuple[int, int] | None
+    ) -> list[PyramidLevel]:
+        return pyramid_levels(size, self.window_px, self.params.scale_factor, min_size, max_size)
+
+    def detect_region(
+        self,
+        image: Image | npt.NDArray[np.uint8],
+        region: FaceRegion,
+        small_face_rows: Sequence[tuple[float, float]] = (),
+        band: bool = True,
+    ) -> list[FaceDetection] | None:
+        """:meth:`detect`'s clusters near ``region``, searching only around it; ``None``
+        when a cluster there could have raw hits outside the searched part.
+
+        The searched part: the rows within :attr:`HaarFaceParams.roi_margin_faces` region
+        sizes of its centre, windows from ``1 / roi_size_ratio`` to ``roi_size_ratio``
+        times its size, in both passes (the small-face pass on the strips :meth:`detect`
+        would search with the same arguments). Its raw hits are exactly :meth:`detect`'s
+        there (:func:`~hwbridge.perception.haar_scan.scan_rows`). A cluster of
+        ``cv2.groupRectangles`` (eps 0.2) takes a raw hit only if it is within 0.2 of a
+        member's size of that member in position and size; so a cluster is the same as
+        :meth:`detect`'s when every such neighbourhood of its members was searched. That is
+        checked for every cluster with more than ``min_neighbors`` hits and for every
+        cluster centred within 1.5 region sizes of the region's centre (the ones that could
+        be the tracked face or hide it); one that fails gives ``None``. Clusters away from
+        the region are not reported.
+        """
+        grey, scale = self._grey(image)
+        p = self.params
+        u, v, size = region.u_px / scale, region.v_px / scale, max(region.size_px / scale, 1.0)
+        top, bottom = v - p.roi_margin_faces * size, v + p.roi_margin_faces * size
+        smin, smax = size / p.roi_size_ratio, size * p.roi_size_ratio
+        h, w = grey.shape
+        levels = self._levels((w, h), p.min_size_px, p.max_size_px)
+        raw, cover = scan_rows(self._cascade, grey, levels, top, bottom, smin, smax)
+        up = p.small_face_upscale
+        small = self._small_sizes() if up is not None else None
+        if up is not None and small is not None:
+            for s_top, s_bottom in self._strips(h, small_face_rows, band):
+                if s_bottom <= top or s_top >= bottom or smin > small[1][0] / up:
+                    # nothing to search here; cv2.resize's size for the strip, rounded
+                    sh = round((s_bottom - s_top) * up)
+                    s_levels = self._levels((round(w * up), sh), small[0], small[1])
+                    strip = np.zeros((1, 1), dtype=np.uint8)
+                    s_raw, s_cover = scan_rows(self._cascade, strip, s_levels, 0, -1)
+                else:
+                    strip = np.asarray(
+                        cv2.resize(
+                            grey[s_top:s_bottom], None, fx=up, fy=up, interpolation=cv2.INTER_LINEAR
+                        ),
+                        dtype=np.uint8,
+                    )
+                    s_levels = self._levels((strip.shape[1], strip.shape[0]), small[0], small[1])
+                    s_raw, s_cover = scan_rows(
+                        self._cascade,
+                        strip,
+                        s_levels,
+                        (top - s_top) * up,
+                        (bottom - s_top) * up,
+                        smin * up,
+                        smax * up,
+                    )
+                raw.extend(
+                    [round(x / up), round(y / up) + s_top, round(ww / up), round(hh / up)]
+                    for x, y, ww, hh in s_raw
+                )
+                cover.extend(
+                    LevelCoverage(
+                        c.window_px / up,
+                        c.full_lo / up + s_top,
+                        c.full_hi / up + s_top,
+                        c.got_lo / up + s_top,
+                        c.got_hi / up + s_top,
+                    )
+                    for c in s_cover
+                )
+        if not _clusters_complete(raw, cover, (u, v, size), p.min_neighbors):
+            return None
+        if not raw:
+            return []
+        rects, weights = cv2.groupRectangles(raw, p.min_neighbors, 0.2)
+        return self._detections(
+            [list(map(int, r)) for r in rects], [int(n) for n in weights], scale
+        )
+
+    def _small_sizes(self) -> tuple[tuple[int, int], tuple[int, int]] | None:
+        """The small-face pass's window sizes ``(min, max)`` in the upscaled strips, or
+        ``None`` when ``min_size_px`` leaves it nothing."""
+        p = self.params
+        up = float(p.small_face_upscale or 1.0)
+        win_w, win_h = self.window_px
+        small_max = (math.ceil(up * win_w) - 1, math.ceil(up * win_h) - 1)
+        small_min = (
+            max(win_w, round(p.min_size_px[0] * up)),
+            max(win_h, round(p.min_size_px[1] * up)),
+        )
+        if small_min[0] > small_max[0] or small_min[1] > small_max[1]:
+            return None
+        return small_min, small_max
 
     def _strips(
         self, height: int, extra: Sequence[tuple[float, float]], band: bool
@@ -306,7 +456,6 @@ class HaarFaceDetector:
         """Raw hits of the frame pass and of the upscaled small-face pass, grouped together."""
         p = self.params
         up = float(p.small_face_upscale or 1.0)
-        win_w, win_h = self.window_px
         raw: list[list[int]] = []
         hits, _ = self._cascade.detectMultiScale2(
             grey,
@@ -318,16 +467,9 @@ class HaarFaceDetector:
         raw.extend([int(x), int(y), int(w), int(h)] for x, y, w, h in hits)
         # windows from the cascade's size up to just under `up` times it: frame faces of
         # window/up .. window px, none of which the frame pass can reach
-        small_max = (math.ceil(up * win_w) - 1, math.ceil(up * win_h) - 1)
-        small_min = (
-            max(win_w, round(p.min_size_px[0] * up)),
-            max(win_h, round(p.min_size_px[1] * up)),
-        )
-        if small_min[0] > small_max[0] or small_min[1] > small_max[1]:
-            extra, use_band = (), False  # min_size_px leaves nothing for the pass
-        else:
-            use_band = True
-        for top, bottom in self._strips(grey.shape[0], extra, band) if use_band else ():
+        small = self._small_sizes()  # None: min_size_px leaves nothing for the pass
+        small_min, small_max = small if small is not None else ((0, 0), (0, 0))
+        for top, bottom in self._strips(grey.shape[0], extra, band) if small else ():
             strip = cv2.resize(grey[top:bottom], None, fx=up, fy=up, interpolation=cv2.INTER_LINEAR)
             hits, _ = self._cascade.detectMultiScale2(
                 strip,
@@ -344,6 +486,58 @@ class HaarFaceDetector:
             return [], []
         rects, weights = cv2.groupRectangles(raw, p.min_neighbors, 0.2)
         return [list(map(int, r)) for r in rects], [int(n) for n in weights]
+
+
+def _clusters_complete(
+    raw: Sequence[Sequence[int]],
+    cover: Sequence[LevelCoverage],
+    centre: tuple[float, float, float],
+    min_neighbors: int,
+) -> bool:
+    """Whether every cluster of ``raw`` that matters (more than ``min_neighbors`` hits, or
+    centred within 1.5 sizes of ``centre = (u, v, size)``) has no possible member outside the
+    searched windows ``cover`` (see :meth:`HaarFaceDetector.detect_region`)."""
+    if not raw:
+        return True
+    r = np.asarray(raw, dtype=np.float64)
+    x, y, w, h = r[:, 0], r[:, 1], r[:, 2], r[:, 3]
+    # OpenCV's SimilarRects(0.2), all pairs; its partition is their transitive closure
+    delta = 0.2 * 0.5 * (np.minimum.outer(w, w) + np.minimum.outer(h, h))
+    sim = (
+        (np.abs(x[:, None] - x[None, :]) <= delta)
+        & (np.abs(y[:, None] - y[None, :]) <= delta)
+        & (np.abs((x + w)[:, None] - (x + w)[None, :]) <= delta)
+        & (np.abs((y + h)[:, None] - (y + h)[None, :]) <= delta)
+    )
+    from scipy.sparse.csgraph import connected_components
+
+    _n, labels = connected_components(sim, directed=False)
+    u, v, size = centre
+    need = np.zeros(len(raw), dtype=bool)
+    for lab in np.unique(labels):
+        m = labels == lab
+        cu = float(np.mean(x[m] + 0.5 * w[m]))
+        cv_ = float(np.mean(y[m] + 0.5 * h[m]))
+        if int(m.sum()) > min_neighbors or max(abs(cu - u), abs(cv_ - v)) <= 1.5 * size:
+            need |= m
+    if not need.any():
+        return True
+    # a hit r similar to member c: |r.y - c.y| <= d = 0.2 min(r.w, c.w) <= 0.2 c.w and
+    # |r.w - c.w| <= 2 d, i.e. c.w / 1.4 <= r.w <= 1.4 c.w (1 px for rounding)
+    cw, cy = w[need], y[need]
+    d = 0.2 * cw
+    lo_w, hi_w = cw / 1.4 - 1, cw * 1.4 + 1
+    lo_y, hi_y = cy - d - 1, cy + d + 1
+    for c in cover:
+        hit = (lo_w <= c.window_px) & (c.window_px <= hi_w)
+        if not hit.any():
+            continue
+        lo = np.maximum(lo_y[hit], c.full_lo)
+        hi = np.minimum(hi_y[hit], c.full_hi)
+        bad = (lo <= hi) & ((lo < c.got_lo) | (hi > c.got_hi))
+        if bad.any():
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -381,6 +575,11 @@ class FaceScorer:
     ) -> None:
         self.detector = HaarFaceDetector(params)
         self.tracker = FaceTracker(tracker_params)
+        self._since_full = 0
+        #: frames searched only around the tracked face, and frames where such a search
+        #: had to be redone whole (a cluster reached the region's edge)
+        self.region_frames = 0
+        self.region_fallbacks = 0
 
     @property
     def params(self) -> HaarFaceParams:
@@ -391,7 +590,29 @@ class FaceScorer:
         """Detect, track, and score one frame (``stamp_s`` defaults to ``image.stamp_s``)."""
         t = image.stamp_s if stamp_s is None else float(stamp_s)
         rows, band = self.small_face_search(image, t)
+        region = self.search_region(t)
+        if region is not None:
+            found = self.detector.detect_region(image, region, rows, band)
+            if found is not None:
+                self._since_full += 1
+                self.region_frames += 1
+                return self.update_detections(found, t)
+            self.region_fallbacks += 1
+        self._since_full = 0
         return self.update_detections(self.detector.detect(image, rows, band), t)
+
+    def search_region(self, stamp_s: float) -> FaceRegion | None:
+        """Where this frame's search may be restricted to (the user's face predicted to
+        ``stamp_s``), or ``None`` for a whole-frame search: no confirmed face, or it was
+        not detected in the previous frame, or it is time for the periodic whole search
+        (:attr:`HaarFaceParams.full_search_every`)."""
+        if self._since_full + 1 >= self.params.full_search_every:
+            return None
+        prim = self.tracker.primary
+        if prim is None or not prim.detected:
+            return None
+        pred = self.tracker.predicted_track(prim.track_id, stamp_s)
+        return None if pred is None else FaceRegion(*pred)
 
     def small_face_search(
         self, image: Image, stamp_s: float
@@ -433,3 +654,4 @@ class FaceScorer:
     def reset(self) -> None:
         """Forget every track."""
         self.tracker.reset()
+        self._since_full = 0

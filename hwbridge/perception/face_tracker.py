@@ -235,6 +235,15 @@ class FaceTracker:
             for tr in self._tracks
         ]
 
+    def predicted_track(self, track_id: int, stamp_s: float) -> tuple[float, float, float] | None:
+        """:meth:`predicted` for the live track ``track_id`` only; ``None`` when it is not
+        live or the gap would reset the tracker."""
+        preds = self.predicted(stamp_s)
+        for tr, pred in zip(self._tracks, preds, strict=False):
+            if tr.id == track_id:
+                return pred
+        return None
+
     def update(self, detections: Sequence[FaceDetection], stamp_s: float) -> TrackedFace | None:
         """Advance to ``stamp_s`` with this frame's detections; return the user's face.
 
