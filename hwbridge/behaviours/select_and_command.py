@@ -58,8 +58,10 @@ from hwbridge.robot import Robot
 from hwbridge.types import Pose2D
 
 if TYPE_CHECKING:
+    from concurrent.futures import Executor, Future
+
     from hwbridge.fleet.node import FleetNode
-    from hwbridge.perception.face import FaceScorer
+    from hwbridge.perception.face import FaceScorer, FaceSearch
     from hwbridge.perception.face_tracker import TrackedFace
     from hwbridge.perception.gesture import GestureRecognizer
     from hwbridge.types import Image
@@ -179,6 +181,14 @@ class RenderedPerception:
     is not scored is not asked for, so a sim camera does not render it. Without
     :meth:`set_activity` calls every frame is scored, as while listening.
 
+    Both cores: :meth:`prefetch` (called by whoever ticks several robots, before their
+    ticks) renders the frame this tick will score and starts its Haar search on an
+    executor, so that one robot's search (OpenCV, which releases the GIL) runs while the
+    next robot's frame renders; :meth:`face_score` then tracks that search's result. The
+    search does not touch the tracker and is used only if the tracker has not changed
+    since and the tick scores that very frame (else it is searched again, as without
+    prefetching), so prefetching changes no score.
+
     Args:
         scorer, recognizer: the face scorer and gesture recogniser (defaults: their
             defaults).
@@ -209,30 +219,63 @@ class RenderedPerception:
         self._fresh = False
         self._phase: Phase | None = None
         self._next_idle_s = -math.inf
+        self._pending: tuple[float, int, Future[FaceSearch]] | None = None
         #: frames scored so far
         self.frames_scored = 0
+
+    def _wants_frame(self, phase: Phase | None, now_s: float) -> bool:
+        if phase in (Phase.GOING, Phase.DWELLING, Phase.RETURNING):
+            return False
+        return not (phase is Phase.IDLE and now_s < self._next_idle_s)
+
+    def prefetch(self, robot: Robot, now_s: float, phase: Phase, executor: Executor) -> None:
+        """Render the frame a tick at ``now_s`` in ``phase`` would score and start its
+        search on ``executor`` (see the class docstring); nothing when it scores none."""
+        self._settle()
+        if not self._wants_frame(phase, now_s):
+            return
+        img = robot.camera.latest()
+        if img is None or img.stamp_s == self._stamp:
+            return
+        job = executor.submit(self.scorer.search, img, img.stamp_s)
+        self._pending = (img.stamp_s, self.scorer.state_token, job)
+
+    def _settle(self) -> FaceSearch | None:
+        """Wait for a prefetched search (the scorer is not shared between threads)."""
+        if self._pending is None:
+            return None
+        found = self._pending[2].result()
+        return found
 
     def set_activity(self, phase: Phase) -> None:
         busy = phase in (Phase.GOING, Phase.DWELLING, Phase.RETURNING)
         was_busy = self._phase in (Phase.GOING, Phase.DWELLING, Phase.RETURNING)
         if busy and not was_busy:
+            self._settle()
             self.scorer.reset()
             self._score, self._face, self._img = 0, None, None
         self._phase = phase
 
     def _frame(self, robot: Robot, now_s: float) -> None:
         self._fresh = False
-        phase = self._phase
-        if phase in (Phase.GOING, Phase.DWELLING, Phase.RETURNING):
-            return
-        if phase is Phase.IDLE and now_s < self._next_idle_s:
+        found = self._settle()
+        pending, self._pending = self._pending, None
+        if not self._wants_frame(self._phase, now_s):
             return
         img = robot.camera.latest()
         if img is None or img.stamp_s == self._stamp:
             return
         self._next_idle_s = now_s + self.idle_period_s - 1e-9
         self._stamp = img.stamp_s
-        obs = self.scorer.update(img, img.stamp_s)
+        if (
+            found is not None
+            and pending is not None
+            and pending[0] == img.stamp_s
+            and pending[1] == self.scorer.state_token
+        ):
+            obs = self.scorer.commit(found, img.stamp_s)
+        else:
+            obs = self.scorer.update(img, img.stamp_s)
         self.frames_scored += 1
         self._score, self._face, self._fresh = obs.score, obs.face, True
         self._img = img

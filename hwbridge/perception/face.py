@@ -44,6 +44,7 @@ __all__ = [
     "FaceObservation",
     "FaceRegion",
     "FaceScorer",
+    "FaceSearch",
     "HaarFaceDetector",
     "HaarFaceParams",
     "cascade_path",
@@ -560,6 +561,16 @@ class FaceObservation:
     detections: tuple[FaceDetection, ...] = field(default_factory=tuple)
 
 
+@dataclass(frozen=True)
+class FaceSearch:
+    """One frame's Haar search by :meth:`FaceScorer.search`: the clusters, whether the
+    whole frame was searched, and whether that was because the region search refused."""
+
+    detections: tuple[FaceDetection, ...]
+    whole: bool
+    fallback: bool
+
+
 class FaceScorer:
     """Haar face score of the tracked user, frame by frame.
 
@@ -576,6 +587,7 @@ class FaceScorer:
         self.detector = HaarFaceDetector(params)
         self.tracker = FaceTracker(tracker_params)
         self._since_full = 0
+        self._token = 0
         #: frames searched only around the tracked face, and frames where such a search
         #: had to be redone whole (a cluster reached the region's edge)
         self.region_frames = 0
@@ -589,17 +601,36 @@ class FaceScorer:
     def update(self, image: Image, stamp_s: float | None = None) -> FaceObservation:
         """Detect, track, and score one frame (``stamp_s`` defaults to ``image.stamp_s``)."""
         t = image.stamp_s if stamp_s is None else float(stamp_s)
+        return self.commit(self.search(image, t), t)
+
+    @property
+    def state_token(self) -> int:
+        """Changes whenever the tracker's state does (:meth:`commit`, :meth:`reset`): a
+        :meth:`search` made at one token is what :meth:`update` would search while the
+        token is unchanged."""
+        return self._token
+
+    def search(self, image: Image, stamp_s: float) -> FaceSearch:
+        """This frame's Haar search as :meth:`update` makes it, without changing the
+        tracker (so it may run in another thread while nobody else uses this scorer; pass
+        the result to :meth:`commit`)."""
+        t = float(stamp_s)
         rows, band = self.small_face_search(image, t)
         region = self.search_region(t)
+        fallback = False
         if region is not None:
             found = self.detector.detect_region(image, region, rows, band)
             if found is not None:
-                self._since_full += 1
-                self.region_frames += 1
-                return self.update_detections(found, t)
-            self.region_fallbacks += 1
-        self._since_full = 0
-        return self.update_detections(self.detector.detect(image, rows, band), t)
+                return FaceSearch(tuple(found), whole=False, fallback=False)
+            fallback = True
+        return FaceSearch(tuple(self.detector.detect(image, rows, band)), True, fallback)
+
+    def commit(self, found: FaceSearch, stamp_s: float) -> FaceObservation:
+        """Track and score a :meth:`search` of the frame stamped ``stamp_s``."""
+        self._since_full = 0 if found.whole else self._since_full + 1
+        self.region_frames += 0 if found.whole else 1
+        self.region_fallbacks += 1 if found.fallback else 0
+        return self.update_detections(found.detections, stamp_s)
 
     def search_region(self, stamp_s: float) -> FaceRegion | None:
         """Where this frame's search may be restricted to (the user's face predicted to
@@ -647,6 +678,7 @@ class FaceScorer:
         self, detections: Sequence[FaceDetection], stamp_s: float
     ) -> FaceObservation:
         """Track and score detections made elsewhere (e.g. by a detector in another thread)."""
+        self._token += 1
         face = self.tracker.update(detections, stamp_s)
         score = face.last_neighbors if face is not None and face.detected else 0
         return FaceObservation(float(stamp_s), score, face, tuple(detections))
@@ -655,3 +687,4 @@ class FaceScorer:
         """Forget every track."""
         self.tracker.reset()
         self._since_full = 0
+        self._token += 1

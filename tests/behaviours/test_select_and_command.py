@@ -225,3 +225,76 @@ def test_rendered_perception_scores_every_frame_only_while_listening() -> None:
     assert plain.frames_scored == 30
     with pytest.raises(ConfigError):
         RenderedPerception(scorer=_StubScorer(), recognizer=object(), idle_period_s=-1.0)  # type: ignore[arg-type]
+
+
+@dataclass
+class _SplitScorer(_StubScorer):
+    """A scorer double with the search / commit split: records which path scored."""
+
+    searches: int = 0
+    commits: int = 0
+    token: int = 0
+
+    @property
+    def state_token(self) -> int:
+        return self.token
+
+    def search(self, image: object, stamp_s: float) -> object:
+        self.searches += 1
+        return ("found", stamp_s, self.token)
+
+    def commit(self, found: object, stamp_s: float) -> object:
+        from types import SimpleNamespace
+
+        assert found == ("found", stamp_s, self.token)  # searched at this very state
+        self.commits += 1
+        self.token += 1
+        return SimpleNamespace(score=self.score, face=None)
+
+    def update(self, image: object, stamp_s: float) -> object:
+        self.token += 1
+        return super().update(image, stamp_s)
+
+    def reset(self) -> None:
+        self.token += 1
+        super().reset()
+
+
+def test_rendered_perception_prefetch_scores_the_frames_it_would_have_scored() -> None:
+    """Prefetched searches (on a worker thread) are committed only for the frame the tick
+    scores and only at the state they were searched at; otherwise the frame is searched
+    again, so the scores are those of the plain path."""
+    from concurrent.futures import ThreadPoolExecutor
+    from types import SimpleNamespace
+
+    from hwbridge.behaviours.select_and_command import RenderedPerception
+
+    cam, scorer = _CountingCamera(), _SplitScorer()
+    perc = RenderedPerception(scorer=scorer, recognizer=object(), idle_period_s=0.1)  # type: ignore[arg-type]
+    robot = SimpleNamespace(camera=cam)
+    with ThreadPoolExecutor(1) as pool:
+
+        def tick(k: int, prefetch_phase: Phase, phase: Phase) -> int:
+            cam.now = k / 30.0
+            perc.prefetch(robot, cam.now, prefetch_phase, pool)  # type: ignore[arg-type]
+            perc.set_activity(phase)
+            return perc.face_score(robot, cam.now)  # type: ignore[arg-type]
+
+        for k in range(30):  # idle: every third tick is scored, each from its prefetch
+            tick(k, Phase.IDLE, Phase.IDLE)
+        assert scorer.searches == scorer.commits == 10 and scorer.updates == 0
+        for k in range(30, 60):  # listening: every frame
+            assert tick(k, Phase.LISTENING, Phase.LISTENING) == 7
+        assert scorer.searches == scorer.commits == 40 and scorer.updates == 0
+        # the robot drives off in the tick: the prefetched search is dropped, nothing scored
+        assert tick(60, Phase.LISTENING, Phase.GOING) == 0
+        assert scorer.searches == 41 and scorer.commits == 40 and scorer.resets == 1
+        # the tracker changed after the prefetch: the frame is searched again
+        tick(61, Phase.GOING, Phase.GOING)
+        cam.now = 62 / 30.0
+        perc.prefetch(robot, cam.now, Phase.LISTENING, pool)  # type: ignore[arg-type]
+        perc.set_activity(Phase.LISTENING)
+        scorer.reset()
+        perc.face_score(robot, cam.now)  # type: ignore[arg-type]
+        assert scorer.commits == 40 and scorer.updates == 1
+    assert perc.frames_scored == 41

@@ -435,6 +435,9 @@ class _Directed:
     pose_source: Any = None
     truth: Any = None
     requires: tuple[str, ...] = ("drive", "leds")
+    #: called with the tick's time after the director's tick, before any robot's
+    #: (the rendered perceptions' frame prefetch: see ``P1Demo.behaviours``)
+    prefetchers: Sequence[Any] = ()
     _entered: bool = False
 
     def start(self, robot: Robot, now_s: float) -> None:
@@ -445,6 +448,8 @@ class _Directed:
 
         if self.ticks_director:
             self.director.tick(now_s)
+            for prefetch in self.prefetchers:
+                prefetch(now_s)
         self.inner.step(robot, now_s)
         going = self.inner.phase is Phase.GOING and self.inner.commands
         if not going:
@@ -570,6 +575,13 @@ class P1Demo(Scenario):
         # settle; 0.3 s is a whole number of control periods, so the light bumper's samples
         # fall on the control ticks
         world.run_for(0.3)
+        pool = None
+        if mode == "rendered":
+            from concurrent.futures import ThreadPoolExecutor
+
+            # one worker: the three robots' Haar searches in turn, beside the main thread's
+            # rendering (OpenCV's own threads split each search over the cores)
+            pool = stack.enter_context(ThreadPoolExecutor(1, thread_name_prefix="p1-haar"))
         fleet = SimFleet((1, 2, 3), seed=ctx.seed % (1 << 32))
         cams = [r.device("camera", SimCamera) for r in robots.values()]
         truth = {name: r.drive.ground_truth for name, r in robots.items()}  # type: ignore[attr-defined]
@@ -585,6 +597,7 @@ class P1Demo(Scenario):
                 "localisation": loc,
                 "marker_map": marker_map,
                 "homes": homes,
+                "haar_pool": pool,
             }
         )
         return setup
@@ -701,6 +714,20 @@ class P1Demo(Scenario):
             sources.append(src)
             truth = setup.ground_truth[NAMES[i]]
             pairs.append((robot, _Directed(beh, director, i == 0, i, pose_source=src, truth=truth)))
+        pool = setup.extra.get("haar_pool")
+        if pool is not None:
+            # every camera's frame of a tick is rendered after the director's tick and before
+            # any robot acts, its Haar search started on the pool (OpenCV runs while the next
+            # frame renders); the robots' acts within a tick change nothing another robot's
+            # camera sees (they face the user, their neighbours are beside them, and nothing
+            # moves before the next physics step), so the frames are the same as rendered
+            # in each robot's own tick
+            def _prefetcher(beh: Any, robot: Robot) -> Any:
+                return lambda now: beh.perception.prefetch(robot, now, beh.phase, pool)
+
+            pairs[0][1].prefetchers = [
+                _prefetcher(b, r) for b, r in zip(behs, setup.robots.values(), strict=True)
+            ]
         setup.extra["behaviours"] = behs
         setup.extra["pose_sources"] = sources
         setup.extra["director"] = director
