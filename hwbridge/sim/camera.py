@@ -42,6 +42,7 @@ dropped frames, depth of field, light other than one directional light plus ambi
 from __future__ import annotations
 
 import math
+import threading
 import weakref
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -202,8 +203,21 @@ class SimCamera(Camera):
 
     # -- rendering ---------------------------------------------------------------------------
     def render(self) -> npt.NDArray[np.uint8]:
-        """Render the world now; BGR uint8 array of shape (height, width, 3)."""
+        """Render the world now; BGR uint8 array of shape (height, width, 3).
+
+        Raises:
+            LifecycleError: the camera or its world is closed, or the world renders with
+                EGL and this is not the thread that built it (its GL context is bound to
+                that thread; drawing from another one has crashed the process).
+        """
         self._check()
+        if self.world.renderer_name == "egl" and threading.get_ident() != (
+            self.world.builder_thread_id
+        ):
+            raise LifecycleError(
+                "the EGL renderer draws only on the thread that built the world; render "
+                "there, or build the world with SimWorld(renderer='tiny')"
+            )
         c = self.world.client
         view = self.view_matrix()
         if self.world.renderer_name == "egl" and self.world not in _warmed:

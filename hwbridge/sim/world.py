@@ -242,6 +242,8 @@ class SimWorld:
         self._closed = False
         self._saved_states: set[int] = set()
         self._stepper: threading.Thread | None = None
+        #: the thread that built the world: the only one the EGL renderer draws on
+        self.builder_thread_id = threading.get_ident()
         self.renderer_name: Literal["egl", "tiny"] = (
             "egl" if renderer == "egl" or (renderer == "auto" and egl_available()) else "tiny"
         )

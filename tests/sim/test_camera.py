@@ -288,3 +288,30 @@ def test_light_direction_is_honoured(world: SimWorld) -> None:
     front_lit = float(lit.render()[20:28, 28:36].mean())
     front_unlit = float(unlit.render()[20:28, 28:36].mean())
     assert front_lit > front_unlit + 20, (front_lit, front_unlit)
+
+
+def test_egl_camera_refuses_to_draw_from_another_thread() -> None:
+    """EGL's GL context belongs to the thread that built the world (a first frame drawn
+    from another thread has crashed the process): the camera says so instead."""
+    import threading
+
+    from hwbridge.sim.world import egl_available
+
+    if not egl_available():
+        pytest.skip("no EGL on this machine")
+    with SimWorld(seed=0, renderer="egl") as w:
+        body = w.client.createMultiBody(0.0, -1, -1, [0.0, 0.0, 0.5])
+        cam = SimCamera(w, Mount(body), width=32, height=24)
+        errors: list[BaseException] = []
+
+        def draw() -> None:
+            try:
+                cam.render()
+            except LifecycleError as e:
+                errors.append(e)
+
+        t = threading.Thread(target=draw)
+        t.start()
+        t.join(timeout=30.0)
+        assert len(errors) == 1 and "thread that built the world" in str(errors[0])
+        assert cam.render().shape == (24, 32, 3)  # the builder's thread draws

@@ -49,9 +49,18 @@ reached its zone, within ``task_timeout_s``.
 drawn from the calibrated :mod:`hwbridge.perception.p1_modelled` model, 10 Hz control) or
 ``rendered`` (each robot's 640 x 480 camera rendered, Haar + optical flow on every frame,
 30 Hz control). The mode is in the report's parameters and in every trial's detail.
-``renderer`` (default ``tiny``: TinyRenderer, on which the face model and the marker noise
-were calibrated; ``egl`` or ``auto`` for machines where EGL is fast, e.g. with a GPU: its
-images differ, so the rendered mode's scores do too).
+``renderer`` (default ``auto``: PyBullet's EGL renderer where the machine has it, else
+TinyRenderer; ``tiny`` or ``egl`` to choose). EGL draws a 640 x 480 frame of this room in
+a fraction of TinyRenderer's time (on a CPU too, with Mesa's llvmpipe), which is what
+makes the rendered mode run at half real time on two cores; its images differ from
+TinyRenderer's (lighting, anti-aliasing), so the rendered scores do too: the looked-at
+robot's face score is ~3 neighbours (~25 %) higher at 2-3 m. The face model of the
+modelled mode and the marker noise were calibrated on TinyRenderer (``-p renderer=tiny``
+reproduces that calibration's images); the gesture model was trained on EGL frames. The
+renderer that ran is in every trial's detail. Each world's first two EGL frames are
+discarded (:class:`~hwbridge.sim.camera.SimCamera`); EGL draws only on the thread that
+built the world, which is the trial's thread here (frames are rendered in the control
+loop, only the Haar searches run on a worker thread).
 
 **Localisation** (``-p localisation=``): ``markers`` (default) — each robot navigates on a
 :class:`~hwbridge.perception.localiser.MarkerLocaliser` (EKF of odometry and ArUco marker
@@ -486,7 +495,7 @@ class P1Demo(Scenario):
         "perception": "modelled",
         "localisation": "markers",
         "track_scale": 1.0,
-        "renderer": "tiny",
+        "renderer": "auto",
         "model_path": "",
         "tasks_per_participant": 11,
         "dist_min_m": 1.0,
@@ -794,8 +803,9 @@ class P1Demo(Scenario):
         ok = right_cmd == 1 and wrong == 0 and reached
         first = None if leg.first_selected is None else leg.first_selected + 1
         mode = setup.extra["mode"]
+        drawn = f" [{setup.world.renderer_name}]" if mode == "rendered" else ""
         detail = (
-            f"[{mode}] [{setup.extra['localisation']}] participant {director.part.index} "
+            f"[{mode}]{drawn} [{setup.extra['localisation']}] participant {director.part.index} "
             f"task {setup.extra['task']}: "
             f"robot {leg.robot + 1} -> {leg.zone}; "
             + (
