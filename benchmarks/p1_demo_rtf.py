@@ -13,8 +13,10 @@ modelled, >= 0.5x rendered on 2 cores.
   the physics of three Creates and a person (60 Hz, p1_demo's default) and their per-step
   sensors are what it costs.
 * rendered: the first ``--rendered-s`` seconds of a task, 30 Hz control, three 640 x 480
-  cameras rendered by TinyRenderer, Haar + Kalman face tracker, optical flow + AdaBoost.MH
-  on the selected robot's frames.
+  cameras rendered by p1_demo's default renderer (``auto``: EGL where present, else
+  TinyRenderer; ``--renderer`` overrides it in every tree), Haar + Kalman face tracker
+  (searching around the tracked face), optical flow + AdaBoost.MH on the selected robot's
+  frames; each tick's Haar searches run on a worker thread while the next frame renders.
 
 Before / after. ``--compare REV`` (repeatable) also runs the same trials on git revision
 ``REV`` of this repository (extracted with ``git archive`` into a temporary directory),
@@ -23,7 +25,7 @@ modes interleaved in every repeat, so the figures are side by side from one run.
 prints each tree's RTF and whether its trials' scores equal the current tree's.
 
 Usage: ``python benchmarks/p1_demo_rtf.py [--repeats 2] [--tasks 2] [--rendered-s 4]
-[--compare REV ...] [--modes modelled rendered] [--physics-hz HZ]``;
+[--compare REV ...] [--modes modelled rendered] [--physics-hz HZ] [--renderer R]``;
 ``--drive-rates 240 120 60`` prints how far a Create's true pose on a fixed 7.5 s course
 (straight, turn on the spot, arcs) drifts from the 240 Hz one at lower physics rates.
 """
@@ -69,6 +71,8 @@ def _trials(mode: str, args: argparse.Namespace) -> list[tuple[int, dict[str, ob
     base: dict[str, object] = {"perception": mode, "dist_min_m": 2.0, "dist_max_m": 3.0}
     if args.physics_hz:
         base["physics_hz"] = args.physics_hz
+    if args.renderer:
+        base["renderer"] = args.renderer
     if mode == "modelled":
         n = max(args.tasks, 1)
         return [(i, {**base, "tasks_per_participant": n}) for i in range(n)]
@@ -151,6 +155,8 @@ def _run(tree: Path, mode: str, args: argparse.Namespace) -> dict[str, Any]:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--mode", mode]
     cmd += ["--tasks", str(args.tasks), "--rendered-s", str(args.rendered_s)]
     cmd += ["--physics-hz", str(args.physics_hz)]
+    if args.renderer:
+        cmd += ["--renderer", args.renderer]
     out = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True, check=False)
     if out.returncode != 0:
         raise SystemExit(f"worker for {tree} ({mode}) failed:\n{out.stderr[-3000:]}")
@@ -199,6 +205,12 @@ def main() -> None:
         default=0.0,
         help="override p1_demo's physics_hz in every tree (0: each tree's own default); "
         "the same rate in both trees makes their scores comparable bit for bit",
+    )
+    ap.add_argument(
+        "--renderer",
+        choices=("tiny", "egl", "auto"),
+        default="",
+        help="override p1_demo's renderer in every tree (default: each tree's own)",
     )
     ap.add_argument(
         "--drive-rates",
