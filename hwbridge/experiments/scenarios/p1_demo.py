@@ -57,7 +57,8 @@ TinyRenderer's (lighting, anti-aliasing), so the rendered scores do too: the loo
 robot's face score is ~3 neighbours (~25 %) higher at 2-3 m. The face model of the
 modelled mode and the marker noise were calibrated on TinyRenderer (``-p renderer=tiny``
 reproduces that calibration's images); the gesture model was trained on EGL frames. The
-renderer that ran is in every trial's detail. Each world's first two EGL frames are
+renderer that ran is in every rendered trial's detail (the modelled mode renders nothing
+and always builds its world without the EGL plugin). Each world's first two EGL frames are
 discarded (:class:`~hwbridge.sim.camera.SimCamera`); EGL draws only on the thread that
 built the world, which is the trial's thread here (frames are rendered in the control
 loop, only the Haar searches run on a worker thread).
@@ -547,7 +548,9 @@ class P1Demo(Scenario):
             SimWorld(
                 seed=ctx.seed,
                 physics_hz=ctx.float_param("physics_hz"),
-                renderer=renderer,  # type: ignore[arg-type]
+                # nothing renders in the modelled mode: no EGL plugin (its load and its
+                # per-step work made the modelled mode ~15 % slower per CPU second)
+                renderer=renderer if mode == "rendered" else "tiny",  # type: ignore[arg-type]
             )
         )
         room = build_room(world, ROOM_W_M, ROOM_D_M)
