@@ -13,8 +13,8 @@ modelled, >= 0.5x rendered on 2 cores.
   the physics of three Creates and a person (60 Hz, p1_demo's default) and their per-step
   sensors are what it costs.
 * rendered: the first ``--rendered-s`` seconds of a task, 30 Hz control, three 640 x 480
-  cameras rendered by p1_demo's default renderer (``auto``: EGL where present, else
-  TinyRenderer; ``--renderer`` overrides it in every tree), Haar + Kalman face tracker
+  cameras rendered by p1_demo's default renderer (TinyRenderer; ``--renderer``
+  overrides it in every tree), Haar + Kalman face tracker
   (searching around the tracked face), optical flow + AdaBoost.MH on the selected robot's
   frames; each tick's Haar searches run on a worker thread while the next frame renders.
 

@@ -10,7 +10,6 @@ import numpy as np
 from hwbridge.experiments.scenario import get_scenario
 from hwbridge.experiments.scenarios.p1_demo import ZONES, task_plan
 from hwbridge.perception.p1_modelled import P1PerceptionModel
-from hwbridge.sim.world import egl_available
 
 #: A participant standing 2-2.5 m away: the Create's camera sees a standing face there.
 NEAR = {"dist_min_m": 2.0, "dist_max_m": 2.5}
@@ -91,7 +90,7 @@ def test_rendered_mode_selects_the_robot_the_user_looks_at() -> None:
     r = sc.execute(sc.context(0, 1, params=params))
     assert r.status != "error", r.error
     assert "[rendered]" in r.detail
-    assert ("[egl]" if egl_available() else "[tiny]") in r.detail  # the default: auto
+    assert "[tiny]" in r.detail  # the default renderer
     assert r.metrics["right_robot_selected"] == 1.0, r.detail
     assert math.isfinite(r.metrics["time_to_select_s"])
 

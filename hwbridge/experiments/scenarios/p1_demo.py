@@ -49,14 +49,14 @@ reached its zone, within ``task_timeout_s``.
 drawn from the calibrated :mod:`hwbridge.perception.p1_modelled` model, 10 Hz control) or
 ``rendered`` (each robot's 640 x 480 camera rendered, Haar + optical flow on every frame,
 30 Hz control). The mode is in the report's parameters and in every trial's detail.
-``renderer`` (default ``auto``: PyBullet's EGL renderer where the machine has it, else
-TinyRenderer; ``tiny`` or ``egl`` to choose). EGL draws a 640 x 480 frame of this room in
-a fraction of TinyRenderer's time (on a CPU too, with Mesa's llvmpipe), which is what
-makes the rendered mode run at half real time on two cores; its images differ from
-TinyRenderer's (lighting, anti-aliasing), so the rendered scores do too: the looked-at
-robot's face score is ~3 neighbours (~25 %) higher at 2-3 m. The face model of the
-modelled mode and the marker noise were calibrated on TinyRenderer (``-p renderer=tiny``
-reproduces that calibration's images); the gesture model was trained on EGL frames. The
+``renderer`` (default ``tiny``: TinyRenderer, on which the face model of the modelled mode
+and the marker noise were calibrated; ``auto``: EGL where present; ``egl``). EGL's images
+differ from TinyRenderer's (lighting, anti-aliasing), so the rendered scores do too: the
+looked-at robot's face score is ~27 % higher at 2 m (15.0 +- 0.4 against 11.8 +- 1.1
+neighbours); on a CPU (Mesa's llvmpipe) EGL costs this mode as much CPU as TinyRenderer
+(a 4 s rendered trial: 16.1 against 15.9 CPU seconds; EGL's work is mostly on llvmpipe's
+own threads, which compete with the Haar searches), so it does not make it faster on two
+cores. The
 renderer that ran is in every rendered trial's detail (the modelled mode renders nothing
 and always builds its world without the EGL plugin). Each world's first two EGL frames are
 discarded (:class:`~hwbridge.sim.camera.SimCamera`); EGL draws only on the thread that
@@ -496,7 +496,7 @@ class P1Demo(Scenario):
         "perception": "modelled",
         "localisation": "markers",
         "track_scale": 1.0,
-        "renderer": "auto",
+        "renderer": "tiny",
         "model_path": "",
         "tasks_per_participant": 11,
         "dist_min_m": 1.0,
