@@ -90,6 +90,7 @@ def test_rendered_mode_selects_the_robot_the_user_looks_at() -> None:
     r = sc.execute(sc.context(0, 1, params=params))
     assert r.status != "error", r.error
     assert "[rendered]" in r.detail
+    assert "[tiny]" in r.detail  # the default renderer
     assert r.metrics["right_robot_selected"] == 1.0, r.detail
     assert math.isfinite(r.metrics["time_to_select_s"])
 

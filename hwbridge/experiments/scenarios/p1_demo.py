@@ -49,9 +49,19 @@ reached its zone, within ``task_timeout_s``.
 drawn from the calibrated :mod:`hwbridge.perception.p1_modelled` model, 10 Hz control) or
 ``rendered`` (each robot's 640 x 480 camera rendered, Haar + optical flow on every frame,
 30 Hz control). The mode is in the report's parameters and in every trial's detail.
-``renderer`` (default ``tiny``: TinyRenderer, on which the face model and the marker noise
-were calibrated; ``egl`` or ``auto`` for machines where EGL is fast, e.g. with a GPU: its
-images differ, so the rendered mode's scores do too).
+``renderer`` (default ``tiny``: TinyRenderer, on which the face model of the modelled mode
+and the marker noise were calibrated; ``auto``: EGL where present; ``egl``). EGL's images
+differ from TinyRenderer's (lighting, anti-aliasing), so the rendered scores do too: the
+looked-at robot's face score is ~27 % higher at 2 m (15.0 +- 0.4 against 11.8 +- 1.1
+neighbours); on a CPU (Mesa's llvmpipe) EGL costs this mode as much CPU as TinyRenderer
+(a 4 s rendered trial: 16.1 against 15.9 CPU seconds; EGL's work is mostly on llvmpipe's
+own threads, which compete with the Haar searches), so it does not make it faster on two
+cores. The
+renderer that ran is in every rendered trial's detail (the modelled mode renders nothing
+and always builds its world without the EGL plugin). Each world's first two EGL frames are
+discarded (:class:`~hwbridge.sim.camera.SimCamera`); EGL draws only on the thread that
+built the world, which is the trial's thread here (frames are rendered in the control
+loop, only the Haar searches run on a worker thread).
 
 **Localisation** (``-p localisation=``): ``markers`` (default) — each robot navigates on a
 :class:`~hwbridge.perception.localiser.MarkerLocaliser` (EKF of odometry and ArUco marker
@@ -435,6 +445,9 @@ class _Directed:
     pose_source: Any = None
     truth: Any = None
     requires: tuple[str, ...] = ("drive", "leds")
+    #: called with the tick's time after the director's tick, before any robot's
+    #: (the rendered perceptions' frame prefetch: see ``P1Demo.behaviours``)
+    prefetchers: Sequence[Any] = ()
     _entered: bool = False
 
     def start(self, robot: Robot, now_s: float) -> None:
@@ -445,6 +458,8 @@ class _Directed:
 
         if self.ticks_director:
             self.director.tick(now_s)
+            for prefetch in self.prefetchers:
+                prefetch(now_s)
         self.inner.step(robot, now_s)
         going = self.inner.phase is Phase.GOING and self.inner.commands
         if not going:
@@ -533,7 +548,9 @@ class P1Demo(Scenario):
             SimWorld(
                 seed=ctx.seed,
                 physics_hz=ctx.float_param("physics_hz"),
-                renderer=renderer,  # type: ignore[arg-type]
+                # nothing renders in the modelled mode: no EGL plugin (its load and its
+                # per-step work made the modelled mode ~15 % slower per CPU second)
+                renderer=renderer if mode == "rendered" else "tiny",  # type: ignore[arg-type]
             )
         )
         room = build_room(world, ROOM_W_M, ROOM_D_M)
@@ -570,6 +587,13 @@ class P1Demo(Scenario):
         # settle; 0.3 s is a whole number of control periods, so the light bumper's samples
         # fall on the control ticks
         world.run_for(0.3)
+        pool = None
+        if mode == "rendered":
+            from concurrent.futures import ThreadPoolExecutor
+
+            # one worker: the three robots' Haar searches in turn, beside the main thread's
+            # rendering (OpenCV's own threads split each search over the cores)
+            pool = stack.enter_context(ThreadPoolExecutor(1, thread_name_prefix="p1-haar"))
         fleet = SimFleet((1, 2, 3), seed=ctx.seed % (1 << 32))
         cams = [r.device("camera", SimCamera) for r in robots.values()]
         truth = {name: r.drive.ground_truth for name, r in robots.items()}  # type: ignore[attr-defined]
@@ -585,6 +609,7 @@ class P1Demo(Scenario):
                 "localisation": loc,
                 "marker_map": marker_map,
                 "homes": homes,
+                "haar_pool": pool,
             }
         )
         return setup
@@ -701,6 +726,20 @@ class P1Demo(Scenario):
             sources.append(src)
             truth = setup.ground_truth[NAMES[i]]
             pairs.append((robot, _Directed(beh, director, i == 0, i, pose_source=src, truth=truth)))
+        pool = setup.extra.get("haar_pool")
+        if pool is not None:
+            # every camera's frame of a tick is rendered after the director's tick and before
+            # any robot acts, its Haar search started on the pool (OpenCV runs while the next
+            # frame renders); the robots' acts within a tick change nothing another robot's
+            # camera sees (they face the user, their neighbours are beside them, and nothing
+            # moves before the next physics step), so the frames are the same as rendered
+            # in each robot's own tick
+            def _prefetcher(beh: Any, robot: Robot) -> Any:
+                return lambda now: beh.perception.prefetch(robot, now, beh.phase, pool)
+
+            pairs[0][1].prefetchers = [
+                _prefetcher(b, r) for b, r in zip(behs, setup.robots.values(), strict=True)
+            ]
         setup.extra["behaviours"] = behs
         setup.extra["pose_sources"] = sources
         setup.extra["director"] = director
@@ -767,8 +806,9 @@ class P1Demo(Scenario):
         ok = right_cmd == 1 and wrong == 0 and reached
         first = None if leg.first_selected is None else leg.first_selected + 1
         mode = setup.extra["mode"]
+        drawn = f" [{setup.world.renderer_name}]" if mode == "rendered" else ""
         detail = (
-            f"[{mode}] [{setup.extra['localisation']}] participant {director.part.index} "
+            f"[{mode}]{drawn} [{setup.extra['localisation']}] participant {director.part.index} "
             f"task {setup.extra['task']}: "
             f"robot {leg.robot + 1} -> {leg.zone}; "
             + (
