@@ -21,7 +21,15 @@ One :meth:`TrackBank.update` (the seed's 5 Hz spin), given this cycle's measurem
    seed does to a new track in the cycle that creates it;
 5. **merge** tracks closer than the merge distance (same metric as the gate) into one at
    their mean position; the seed resets the merged variance to the initial variance
-   (``merge_resets_variance=True``, over-confident), else the two are fused by information;
+   (``merge_resets_variance=True``, over-confident), else the two are fused by information.
+   The seed merges *before* the cycle's predict and correct, so the reset variance then
+   goes through them: a merged track leaves the cycle with ``initial + Q`` corrected by
+   ``R`` (about ``Q / 2`` with ``Q = R``) when either track was measured, ``initial + Q``
+   when neither was. Here the merge comes after the correction, so the reset variance is
+   carried through the same two steps (:meth:`TrackBank._combine`); left at the bare
+   initial variance (1e-6), a merged track would render as a one-cell spike (the grid
+   floors the standard deviation at 1 mm / 1 mrad) where the seed renders a normal of
+   the modality's usual width;
 6. **delete** tracks whose range or bearing variance reaches its threshold.
 
 With the seed's numbers a leg or sound track survives 4 missed cycles and a torso track 1.
@@ -94,7 +102,8 @@ class TrackParams:
         delete_range_var_m2, delete_bearing_var_rad2: a track is deleted when a variance
             reaches this.
         initial_variance: variance of a new track (both components).
-        merge_resets_variance: merged tracks restart at ``initial_variance`` (seed).
+        merge_resets_variance: merged tracks restart at ``initial_variance`` (seed), then
+            take this cycle's predict and correction as in the seed's order (step 5).
         hold_s: re-inject the tracks as their own measurements in a cycle without any
             measurement less than this after the last cycle with one (the seed code: 1 s
             for legs and torso; the paper and the default: 0, predict only).
@@ -392,7 +401,13 @@ class TrackBank:
         mb_near = np.array([mb[0], ma[1] + wrap_angle(float(mb[1] - ma[1]))])
         if p.merge_resets_variance:
             a.set_mean(0.5 * (ma + mb_near))
-            a.kf.P = np.eye(2) * p.initial_variance
+            # the seed's reset, then this cycle's predict (+ Q) and, if either track was
+            # measured this cycle, its correction with R (module docstring, step 5)
+            var = np.full(2, p.initial_variance) + np.diag(p.q)
+            if a.missed == 0 or b.missed == 0:
+                rr = np.diag(p.r)
+                var = var * rr / (var + rr)
+            a.kf.P = np.diag(var)
         else:
             ia, ib = np.linalg.inv(a.kf.P), np.linalg.inv(b.kf.P)
             cov = np.linalg.inv(ia + ib)

@@ -116,11 +116,38 @@ def test_merge_of_close_tracks() -> None:
     # Each track takes its own measurement; corrected, they end 0.91 m apart: merged.
     (t,) = bank.update(0.2, [(3.0, 0.12), (3.0, -0.12)])
     assert t.id == 0 and t.bearing_rad == pytest.approx(0.0, abs=1e-9)
-    assert t.covariance[0, 0] == 1e-6  # the seed resets a merged track's variance
+    # The seed resets a merged track's variance to 1e-6 *before* the cycle's predict and
+    # correct (it merges first), so the track leaves the cycle with (1e-6 + Q) R / (1e-6 + Q + R)
+    q, r = 0.1, 0.1
+    assert t.covariance[0, 0] == pytest.approx((1e-6 + q) * r / (1e-6 + q + r))
+    qb = LEG_TRACKS.q_bearing_rad2
+    assert t.covariance[1, 1] == pytest.approx((1e-6 + qb) * qb / (1e-6 + 2 * qb))
     fused = TrackBank(TrackParams(**{**LEG_TRACKS.__dict__, "merge_resets_variance": False}))
     fused.update(0.0, [(3.0, 0.2), (3.0, -0.2)])
     (t,) = fused.update(0.2, [(3.0, 0.12), (3.0, -0.12)])
     assert 0.0 < t.covariance[0, 0] < 0.05 and t.bearing_rad == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("params", [LEG_TRACKS, TORSO_TRACKS])
+def test_a_merged_track_renders_as_wide_as_a_tracked_one(params: TrackParams) -> None:
+    # Two people 12° apart at 5 m, each measured every cycle: the nearer measurement's track
+    # and the spawn of the other merge (torso: under 10° after the correction; legs: under
+    # 1 m). The merged track is a normal of the modality's width in the grid, not a one-cell
+    # spike (the 1e-6 reset left as the rendered variance was one).
+    from hwbridge.perception.grid import GridSpec, render_tracks
+
+    spec = GridSpec()
+    bank = TrackBank(params)
+    single = TrackBank(params)
+    zs = [(5.0, math.radians(4.0)), (5.0, math.radians(-4.0))]
+    for k in range(5):
+        tracks = bank.update(k * DT, zs)
+        ref = single.update(k * DT, [zs[0]])
+    assert len(tracks) == 1
+    cells = int(np.count_nonzero(render_tracks(spec, tracks, "normal") > 0.5))
+    ref_cells = int(np.count_nonzero(render_tracks(spec, ref, "normal") > 0.5))
+    assert cells >= 2 and cells >= ref_cells // 2, (cells, ref_cells)
+    assert tracks[0].bearing_std_rad > 0.5 * ref[0].bearing_std_rad
 
 
 @pytest.mark.parametrize(
