@@ -32,7 +32,10 @@ what to do with it:
   ``resolve_tolerance_rad``) with a candidate of an observation made at least
   ``resolve_turn_rad`` of heading earlier (within ``resolve_memory_s``) and the other does
   not, or agrees with a direction resolved before (within ``resolve_memory_s``) and the
-  other does not. A resolved observation has ``mirror_rad = None`` and lists in
+  other does not. An earlier observation with one candidate on a direction resolved since is
+  explained (its other candidate is that source's image) and supports only that direction:
+  with several talkers one's image can fall near another's old image, which is no evidence of
+  a source there. A resolved observation has ``mirror_rad = None`` and lists in
   ``refuted_rad`` the directions it showed empty (its own other candidate and the
   unmatched candidates of the observations it was checked against), so that the fusion can
   drop evidence built on them. Candidates less than ``resolve_tolerance_rad`` apart (a
@@ -256,14 +259,18 @@ class SoundObserver:
             refuted_rad=tuple(wrap_angle(r - heading_rad) for r in refuted),
         )
 
+    def _is_resolved(self, direction_rad: float) -> bool:
+        """Whether an odometry-frame direction is one resolved as a source (in memory)."""
+        tol = self.params.resolve_tolerance_rad
+        return any(_near(r, direction_rad, tol) for r, _ in self._resolved)
+
     def _resolve(self, cand: tuple[float, float], axis_w: float) -> tuple[int | None, list[float]]:
         """Which candidate (0 = reported, 1 = mirror) the memory supports, and the
         directions (odometry frame) the resolution rules out."""
         p = self.params
         tol = p.resolve_tolerance_rad
         a, b = cand
-        near_a = any(_near(r, a, tol) for r, _ in self._resolved)
-        near_b = any(_near(r, b, tol) for r, _ in self._resolved)
+        near_a, near_b = self._is_resolved(a), self._is_resolved(b)
         if near_a != near_b:
             pick = 0 if near_a else 1
             return pick, [cand[1 - pick]]
@@ -272,8 +279,15 @@ class SoundObserver:
         for h in self._heard:
             if abs(wrap_angle(axis_w - h.axis_rad)) < p.resolve_turn_rad:
                 continue
+            # An observation whose source has been resolved since (one candidate on a
+            # resolved direction, the other not) is explained: its other candidate is that
+            # source's image, evidence of nothing. Without this, another talker whose image
+            # falls near that old image "resolves" to its own image and refutes the real
+            # direction and the resolved source's (a chat heard 40 deg beside a caller).
+            known = [c for c in h.candidates if self._is_resolved(c)]
+            usable = known if len(known) == 1 else list(h.candidates)
             for k in (0, 1):
-                hit = [c for c in h.candidates if _near(c, cand[k], tol)]
+                hit = [c for c in usable if _near(c, cand[k], tol)]
                 if hit:
                     votes[k] += 1
                     other[k] += [c for c in h.candidates if not _near(c, cand[k], tol)]

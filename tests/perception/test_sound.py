@@ -149,6 +149,29 @@ def test_a_source_in_front_resolves_to_the_front() -> None:
     assert o.mirror_rad is None and o.bearing_rad == pytest.approx(0.0)
 
 
+def test_another_talker_near_a_resolved_callers_old_image_stays_ambiguous() -> None:
+    """Exp D, user 19 of seed 0: the caller stands at odometry-frame 9.7 deg. Heard from
+    heading 29.4 deg (array axis 119.4 deg) her candidates are 9.7 and -130.9 deg; heard again
+    from heading 8.6 deg she resolves to 9.7. Then a chatting bystander at -39.7 deg speaks:
+    her candidates from heading 8.6 are -39.7 and -123.1 deg, and -123.1 lies 7.8 deg from the
+    caller's *old image*. That image is explained (the caller is resolved at 9.7), so it is no
+    evidence of a source there: the chat stays ambiguous, and neither it nor the caller is
+    refuted (an old image counted as a vote resolved the chat to its image and refuted the
+    chat's real direction and the caller's)."""
+    d = math.radians
+    obs = SoundObserver()
+    (u1,) = obs.observe(frame(0.0, (d(9.7 - 29.4), 50.0)), Pose2D(0.0, 0.0, d(29.4)))
+    assert u1.mirror_rad is not None
+    (u2,) = obs.observe(frame(1.0, (d(9.7 - 8.6), 50.0)), Pose2D(0.0, 0.0, d(8.6)))
+    assert u2.mirror_rad is None and u2.bearing_rad == pytest.approx(d(1.1))
+    (c,) = obs.observe(frame(1.5, (d(-39.7 - 8.6), 50.0)), Pose2D(0.0, 0.0, d(8.6)))
+    assert c.bearing_rad == pytest.approx(d(-48.3))
+    assert c.mirror_rad == pytest.approx(d(-131.7))
+    assert c.refuted_rad == ()
+    (u3,) = obs.observe(frame(2.0, (d(9.7 - 8.6), 50.0)), Pose2D(0.0, 0.0, d(8.6)))
+    assert u3.mirror_rad is None and u3.bearing_rad == pytest.approx(d(1.1))
+
+
 def test_without_a_turn_nothing_resolves_and_memory_expires() -> None:
     obs = SoundObserver(SoundParams(resolve_memory_s=3.0))
     for t in (0.0, 0.5, 1.0):  # standing still: both candidates every time
