@@ -261,3 +261,30 @@ def test_exp_d_chatting_pair_stands_in_profile_inside_the_room() -> None:
             for b in names[i + 1 :]:
                 d = math.hypot(people[a][0] - people[b][0], people[a][1] - people[b][1])
                 assert d >= 0.8, (k, a, b, d)
+
+
+def test_exp_d_chatting_pair_distance_is_a_parameter() -> None:
+    """``chat_gap_min_m`` / ``chat_gap_max_m`` place the pair's midpoint across the room from
+    the user; the defaults (1.3-1.8 m) are the layout the figures were measured on, and a
+    wider gap moves the pair out (on the side with room for it)."""
+    from contextlib import ExitStack
+
+    from hwbridge.experiments.scenarios.p2_exp_d import SCENARIO, population
+
+    pop = population(SCENARIO.context(0, 0))
+    k = max(range(len(pop)), key=lambda i: abs(pop[i].lateral_m))  # room on the far side
+
+    def lateral_gap(**params: object) -> float:
+        ctx = SCENARIO.context(k, 0, params={"perception": "modelled", **params})
+        with ExitStack() as stack:
+            people = {
+                n: p.pose() for n, p in SCENARIO.build(ctx, stack).extra["scene"].people.items()
+            }
+        mid_y = 0.5 * (people["B2"][1] + people["B3"][1])
+        return abs(mid_y - people["U"][1])
+
+    assert SCENARIO.params["chat_gap_min_m"] == 1.3 and SCENARIO.params["chat_gap_max_m"] == 1.8
+    assert 1.3 - 1e-9 <= lateral_gap() <= 1.8 + 1e-9
+    assert lateral_gap(chat_gap_min_m=2.4, chat_gap_max_m=2.4) == pytest.approx(2.4, abs=1e-9)
+    with pytest.raises(ConfigError):
+        lateral_gap(chat_gap_min_m=2.0, chat_gap_max_m=1.0)

@@ -23,11 +23,15 @@ draws for each user:
   but stops once the robot has moved 0.5 m; ``p_stops_when_moving``).
 
 Bystanders: one stands 1.0-1.5 m beside the user facing the robot, silent; two stand
-together at the other side (swapped with the silent one when the pair would not fit inside
-the walls), 0.9 m apart and facing each other across the robot's line of sight, so both are
-in profile to the robot (the paper contrasts them with the people "facing the robot"),
-talking in turn at normal vocal effort
-(``chat_db_spl`` 62 dB), each for ``chat_turn_s`` (2.2 s) of every 6 s. Everyone
+together at the other side, their midpoint U(``chat_gap_min_m``, ``chat_gap_max_m``) =
+U(1.3, 1.8) m across the room from the user (swapped with the silent one when the pair would
+not fit inside the walls, clipped to them when neither side fits), 0.9 m apart and facing
+each other across the robot's line of sight, so both are in profile to the robot (the paper
+contrasts them with the people "facing the robot"), talking in turn at normal vocal effort
+(``chat_db_spl`` 62 dB), each for ``chat_turn_s`` (2.2 s) of every 6 s. The paper gives no
+distances between the four people; with the default gap the nearer chatter stands 0.85-1.35 m
+from the user, inside the 1.5 m below which the paper's Exp B could not tell two people apart
+at 7 m. Everyone
 answers nothing except the user, who answers the robot's happy sound when it stops within
 3.5 m of them.
 
@@ -138,6 +142,8 @@ class ExpD(pc.FindCallerScenario):
         "clap_db_spl": 75.0,
         "chat_db_spl": 62.0,
         "chat_turn_s": 2.2,
+        "chat_gap_min_m": 1.3,
+        "chat_gap_max_m": 1.8,
         "max_stop_range_m": 3.0,
         "max_bearing_deg": 15.0,
     }
@@ -161,7 +167,10 @@ class ExpD(pc.FindCallerScenario):
         uy = u.lateral_m
         side = 1.0 if u.bystander_left else -1.0
         b1_dx, b1_dy = float(rng.uniform(-0.3, 0.3)), float(rng.uniform(1.0, 1.5))
-        c_dx, c_gap = float(rng.uniform(-0.5, 0.5)), float(rng.uniform(1.3, 1.8))
+        gap_lo, gap_hi = ctx.float_param("chat_gap_min_m"), ctx.float_param("chat_gap_max_m")
+        if not 0.0 < gap_lo <= gap_hi:
+            raise ConfigError("need 0 < chat_gap_min_m <= chat_gap_max_m")
+        c_dx, c_gap = float(rng.uniform(-0.5, 0.5)), float(rng.uniform(gap_lo, gap_hi))
         half_pair, wall = 0.45, ly / 2 - 0.4
         if abs(uy - side * c_gap) + half_pair > wall:  # no room for the pair on that side
             side = -side
