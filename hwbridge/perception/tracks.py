@@ -27,7 +27,7 @@ One :meth:`TrackBank.update` (the seed's 5 Hz spin), given this cycle's measurem
    ``R`` (about ``Q / 2`` with ``Q = R``) when either track was measured, ``initial + Q``
    when neither was. Here the merge comes after the correction, so the reset variance is
    carried through the same two steps (:meth:`TrackBank._combine`); left at the bare
-   initial variance (1e-6), a merged track would render as a one-cell spike (the grid
+   initial variance (1e-6), a merged track would render as one cell or none (the grid
    floors the standard deviation at 1 mm / 1 mrad) where the seed renders a normal of
    the modality's usual width;
 6. **delete** tracks whose range or bearing variance reaches its threshold.
