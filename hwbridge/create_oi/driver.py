@@ -112,6 +112,7 @@ from hwbridge.create_oi.port import (
     port_name,
     reopen_in_place,
     url_opener,
+    write_all,
 )
 from hwbridge.errors import (
     ConfigError,
@@ -697,7 +698,7 @@ class CreateOI:
 
     def _write_port(self, data: bytes) -> None:
         try:
-            self._port.write(data)
+            write_all(self._port, data)
         except Exception as err:
             timeout = "timeout" in type(err).__name__.lower() or isinstance(err, TimeoutError)
             cls = DeviceTimeout if timeout else DeviceIOError

@@ -50,11 +50,11 @@ import contextlib
 import errno
 import os
 import select
-import sys
 import termios
 from typing import Any
 
 from hwbridge.create_oi.port import READ_TIMEOUT_S, SerialLike
+from hwbridge.create_oi.port import posix_fd as _posix_fd
 from hwbridge.errors import DeviceIOError
 
 __all__ = ["MAX_VMIN", "FrameReader"]
@@ -69,25 +69,6 @@ _TTY_READ_CHUNK = 64
 _READ_SIZE = 256
 _RETRY = frozenset({errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR})
 _POLL_FLAGS = select.POLLIN | select.POLLPRI | select.POLLERR | select.POLLHUP
-
-
-def _posix_fd(port: Any) -> int | None:
-    """The descriptor to read directly: only for an open, non-blocking terminal port
-    whose class is exactly pyserial's posix ``Serial`` (its ``read`` is known; a subclass
-    may not be)."""
-    posix = sys.modules.get("serial.serialposix")
-    if posix is None or type(port) is not getattr(posix, "Serial", None):
-        return None
-    fd = getattr(port, "fd", None)
-    if not isinstance(fd, int) or not getattr(port, "is_open", False):
-        return None
-    try:
-        if os.get_blocking(fd) or not os.isatty(fd):
-            return None
-        termios.tcgetattr(fd)
-    except (OSError, termios.error):
-        return None
-    return fd
 
 
 class FrameReader:

@@ -8,11 +8,16 @@ pyserial is imported only when a URL is opened.
 from __future__ import annotations
 
 import contextlib
+import os
+import select
+import sys
+import termios
+import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
 from hwbridge.create_oi import protocol as oi
-from hwbridge.errors import DeviceInitError
+from hwbridge.errors import DeviceInitError, DeviceTimeout
 
 __all__ = [
     "READ_TIMEOUT_S",
@@ -20,8 +25,10 @@ __all__ = [
     "PortFactory",
     "SerialLike",
     "port_name",
+    "posix_fd",
     "reopen_in_place",
     "url_opener",
+    "write_all",
 ]
 
 #: The reader wakes at least this often to check for ``close()``, seconds.
@@ -60,6 +67,68 @@ def port_name(port: Any) -> str:
     """The name a port is shown by in messages (``port.port``, ``port.name`` or its repr)."""
     name = getattr(port, "port", None) or getattr(port, "name", None)
     return str(name) if name else repr(port)
+
+
+def posix_fd(port: Any) -> int | None:
+    """The descriptor to use directly: only for an open, non-blocking terminal port whose
+    class is exactly pyserial's posix ``Serial`` (its ``read``/``write`` are known; a
+    subclass may not be); ``None`` for any other port."""
+    posix = sys.modules.get("serial.serialposix")
+    if posix is None or type(port) is not getattr(posix, "Serial", None):
+        return None
+    fd = getattr(port, "fd", None)
+    if not isinstance(fd, int) or not getattr(port, "is_open", False):
+        return None
+    try:
+        if os.get_blocking(fd) or not os.isatty(fd):
+            return None
+        termios.tcgetattr(fd)
+    except (OSError, termios.error):
+        return None
+    return fd
+
+
+def write_all(port: Any, data: bytes) -> None:
+    """Write all of ``data`` to ``port``; a device that accepts no byte for the port's
+    ``write_timeout`` (default :data:`WRITE_TIMEOUT_S`) seconds is a dead link.
+
+    For pyserial's posix ``Serial`` (:func:`posix_fd`) the descriptor is written directly
+    and the timeout runs only while the device refuses bytes. pyserial's own ``write``
+    starts its clock when it is called and checks it after each ``os.write``, so a thread
+    that the scheduler (or the GIL) holds back for longer than the timeout gets
+    ``SerialTimeoutException`` for bytes that were all written: a false dead link on a
+    loaded host. Other ports go through ``port.write``.
+
+    Raises:
+        DeviceTimeout: the device accepted no byte for the timeout.
+        OSError: the descriptor failed (e.g. ``EIO``: the device went away).
+    """
+    fd = posix_fd(port)
+    if fd is None:
+        port.write(data)
+        return
+    timeout = getattr(port, "write_timeout", None)
+    timeout_s = WRITE_TIMEOUT_S if timeout is None or timeout <= 0 else float(timeout)
+    view = memoryview(data)
+    deadline: float | None = None
+    while view:
+        try:
+            n = os.write(fd, view)
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        if n:
+            view = view[n:]
+            deadline = None  # progress: the device is reading
+            continue
+        now = time.monotonic()
+        if deadline is None:
+            deadline = now + timeout_s
+        elif now >= deadline:
+            raise DeviceTimeout(
+                f"{port_name(port)} accepted no byte for {timeout_s:g} s "
+                f"({len(view)} of {len(data)} bytes unwritten)"
+            )
+        select.select([], [fd], [], max(deadline - now, 0.0))
 
 
 def url_opener(url: str, model: str | oi.OIModel, baud: int | None) -> PortFactory:
