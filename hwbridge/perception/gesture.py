@@ -52,6 +52,7 @@ import numpy.typing as npt
 from hwbridge.errors import InvalidCommand
 from hwbridge.perception.adaboost import AdaBoostMH
 from hwbridge.perception.face_tracker import TrackedFace
+from hwbridge.perception.onset import OnsetGate
 from hwbridge.types import Image
 
 __all__ = [
@@ -79,6 +80,8 @@ NONE = "none"
 GESTURE_CLASSES: tuple[str, str, str] = (WAVE_LEFT, WAVE_RIGHT, NONE)
 
 FaceBox = tuple[float, float, float, float]
+
+_DEFAULT_GATE = OnsetGate()
 
 
 @dataclass(frozen=True)
@@ -257,6 +260,22 @@ class MotionFeatures:
         self._prev = None
         self.frames = 0
 
+    def keep_last(self, n: int) -> None:
+        """Forget all but the last ``n`` flow frames (the window restarts ``n`` frames
+        back; the flow itself goes on from the last frame)."""
+        n = max(0, int(n))
+        while len(self._cum) > n + 1:
+            self._cum.popleft()
+        self._count = min(self._count, n)
+
+    def energy(
+        self, face: TrackedFace | FaceBox, *, image_width: int | None = None
+    ) -> float | None:
+        """The last frame's motion energy in the user rectangle: the mean of its one-frame
+        feature vector (0 when still; ``None`` before the first flow frame)."""
+        v = self.features(face, k=1, image_width=image_width)
+        return None if v is None else float(np.mean(v))
+
     def _grey(self, data: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
         g = cv2.cvtColor(data, cv2.COLOR_BGR2GRAY) if data.ndim == 3 else data
         w = self.params.flow_width_px
@@ -419,21 +438,57 @@ class GestureRecognizer:
     ``update(frame, face)`` every frame while selected (``face`` = the tracked user's face,
     or ``None`` when there is none: the frame still feeds the flow history);
     :meth:`reset` whenever the robot is not selected.
+
+    With an ``onset_gate`` (the default, :class:`~hwbridge.perception.onset.OnsetGate`) no
+    decision is made after a reset until the user's arm has been seen at rest (the
+    rectangle's per-frame :meth:`MotionFeatures.energy` below ``rest_energy``) for
+    ``rest_s``; the decision window then starts at that rest, so a wave in progress when
+    the robot began listening is never classified. ``onset_gate=None`` decides as soon as
+    the window is full (the behaviour before the gate).
     """
 
-    def __init__(self, classifier: GestureClassifier | None = None, *, fps_hz: float = 30.0):
+    def __init__(
+        self,
+        classifier: GestureClassifier | None = None,
+        *,
+        fps_hz: float = 30.0,
+        onset_gate: OnsetGate | None = _DEFAULT_GATE,
+    ):
         self.classifier = classifier or GestureClassifier.load()
         self.features = MotionFeatures(self.classifier.feature_params, fps_hz=fps_hz)
+        self.onset_gate = onset_gate
+        self._rest_frames = 0 if onset_gate is None else onset_gate.rest_frames(fps_hz)
+        self._quiet = 0
+        self._armed = onset_gate is None
+
+    @property
+    def armed(self) -> bool:
+        """The arm has been seen at rest since the last reset (always, without a gate)."""
+        return self._armed
 
     def reset(self) -> None:
-        """Clear the flow history."""
+        """Clear the flow history (and, with a gate, wait for the arm at rest again)."""
         self.features.reset()
+        self._quiet = 0
+        self._armed = self.onset_gate is None
 
     def update(
         self, image: Image | npt.NDArray[np.uint8], face: TrackedFace | FaceBox | None
     ) -> GestureDecision | None:
-        """Add a frame; a decision once the window is full and a face is known."""
+        """Add a frame; a decision once armed, the window is full and a face is known."""
         self.features.update(image)
+        if not self._armed:
+            gate = self.onset_gate
+            assert gate is not None
+            e = None if face is None else self.features.energy(face)
+            if e is None:  # no face (rest unseen) or no flow yet
+                self._quiet = 0
+                return None
+            self._quiet = self._quiet + 1 if e < gate.rest_energy else 0
+            if self._quiet < self._rest_frames:
+                return None
+            self._armed = True
+            self.features.keep_last(self._quiet)  # the window starts at the rest
         if face is None:
             return None
         v = self.features.features(face, k=self.classifier.window_frames)

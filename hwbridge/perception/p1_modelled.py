@@ -50,6 +50,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hwbridge.errors import ConfigError
+from hwbridge.perception.onset import OnsetGate
 from hwbridge.robot import Robot
 
 __all__ = [
@@ -69,6 +70,7 @@ FloatArray = npt.NDArray[np.float64]
 #: Half the side of the Haar face box of the simulated person, metres (the box is ~0.14 m:
 #: 25 px at 3 m on a 640 px, 60 deg camera).
 FACE_HALF_M = 0.07
+_DEFAULT_GATE = OnsetGate()
 
 
 def face_in_view(elevation_rad: float, distance_m: float, vfov_rad: float) -> bool:
@@ -312,6 +314,13 @@ class ModelledPerception:
         view: returns the robot's :class:`UserView` at a time (ground truth; ``None`` when
             there is no user).
         rng: the draws' stream (seed it per robot for reproducible runs).
+        onset_gate: the rendered recogniser's wave-onset gate, modelled
+            (:class:`~hwbridge.perception.onset.OnsetGate`; default on): after a reset no
+            command is decided until the user has been seen not waving for ``rest_s``
+            (from ``settle_s`` after the end of a wave seen while listening: the arm's
+            lowering, which the rendered energy still sees), and the decision window
+            starts at that rest, so a wave in progress when listening began is never
+            taken. ``None``: decisions as before the gate.
     """
 
     def __init__(
@@ -319,10 +328,15 @@ class ModelledPerception:
         model: P1PerceptionModel,
         view: Callable[[float], UserView | None],
         rng: np.random.Generator,
+        onset_gate: OnsetGate | None = _DEFAULT_GATE,
     ) -> None:
         self.model = model
         self.view = view
         self.rng = rng
+        self.onset_gate = onset_gate
+        self._armed = onset_gate is None
+        self._saw_wave = False
+        self._rest_since: float | None = None
         self._n = float(rng.standard_normal())
         self._listen_since: float | None = None
         self._pending: tuple[float, str | None] | None = None  # (time, label) of this wave
@@ -354,6 +368,9 @@ class ModelledPerception:
             self._listen_since = now_s
         v = self.view(now_s)
         if v is None or not self.in_view(v):  # the recogniser needs the tracked face
+            self._rest_since = None  # rest unseen
+            return None
+        if not self._armed and not self._arm(v, now_s):
             return None
         g = self.model.gesture.at(v.distance_m)
         window = self.model.gesture.window_s
@@ -387,6 +404,25 @@ class ModelledPerception:
             return label
         return None
 
+    @property
+    def armed(self) -> bool:
+        """The user has been seen at rest since the last reset (always, without a gate)."""
+        return self._armed
+
+    def _arm(self, v: UserView, now_s: float) -> bool:
+        gate = self.onset_gate
+        assert gate is not None
+        if v.waving is not None and v.wave_start_s is not None:
+            self._saw_wave, self._rest_since = True, None
+            return False
+        if self._rest_since is None:
+            self._rest_since = now_s + (gate.settle_s if self._saw_wave else 0.0)
+        if now_s < self._rest_since + gate.rest_s - 1e-9:
+            return False
+        self._armed = True
+        self._listen_since = self._rest_since  # the window starts at the rest
+        return True
+
     def _dt(self, now_s: float) -> float:
         last = self._last_t
         self._last_t = now_s
@@ -397,3 +433,6 @@ class ModelledPerception:
         self._pending = None
         self._wave_key = None
         self._last_t = None
+        self._armed = self.onset_gate is None
+        self._saw_wave = False
+        self._rest_since = None

@@ -507,6 +507,7 @@ class P1Demo(Scenario):
         "arm_down_max_s": 1.5,
         "impatient_p": 0.3,
         "impatient_gap_s": 0.5,
+        "onset_gate": True,
         "patience_s": 3.0,
         "task_timeout_s": 25.0,
         "drive_timeout_s": 25.0,
@@ -615,10 +616,14 @@ class P1Demo(Scenario):
         return setup
 
     def _perception(self, setup: Setup, ctx: TrialContext, i: int, director: _Director) -> Any:
+        from hwbridge.perception.onset import OnsetGate
+
+        gate = OnsetGate() if ctx.bool_param("onset_gate") else None
         if ctx.param("perception") == "rendered":
             from hwbridge.behaviours.select_and_command import RenderedPerception
+            from hwbridge.perception.gesture import GestureRecognizer
 
-            return RenderedPerception()
+            return RenderedPerception(recognizer=GestureRecognizer(onset_gate=gate))
         from hwbridge.perception.p1_modelled import (
             ModelledPerception,
             P1PerceptionModel,
@@ -665,7 +670,7 @@ class P1Demo(Scenario):
             return out
 
         rng = np.random.default_rng([ctx.root_seed, 0xF0, ctx.index, i])
-        return ModelledPerception(model, view, rng)
+        return ModelledPerception(model, view, rng, onset_gate=gate)
 
     def _pose_source(self, setup: Setup, ctx: TrialContext, i: int, robot: Robot) -> Any:
         """Robot ``i``'s map pose source: the marker localiser (observations rendered or
