@@ -271,10 +271,16 @@ class MotionFeatures:
     def energy(
         self, face: TrackedFace | FaceBox, *, image_width: int | None = None
     ) -> float | None:
-        """The last frame's motion energy in the user rectangle: the mean of its one-frame
-        feature vector (0 when still; ``None`` before the first flow frame)."""
+        """The last frame's motion energy in the user rectangle: the four channels of its
+        one-frame features summed per cell (rows x cols), and the 95th percentile of that
+        over the cells (0 when still; a moving hand fills more than 5 % of the cells,
+        while scattered flow noise does not). ``None`` before the first flow frame."""
         v = self.features(face, k=1, image_width=image_width)
-        return None if v is None else float(np.mean(v))
+        if v is None:
+            return None
+        p = self.params
+        cells = v.reshape(4, p.out_rows * p.out_cols).sum(axis=0)
+        return float(np.percentile(cells, 95.0))
 
     def _grey(self, data: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
         g = cv2.cvtColor(data, cv2.COLOR_BGR2GRAY) if data.ndim == 3 else data
