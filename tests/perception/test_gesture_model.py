@@ -77,13 +77,12 @@ def test_shipped_model_close_in(classifier: GestureClassifier) -> None:
 
 def test_end_to_end_haar_tracked_wave_on_a_create_camera(classifier: GestureClassifier) -> None:
     """640x480 frames: Haar face score + tracker place the rectangle; the decision is the
-    waved side, and after reset() the history is empty (the paper's fix)."""
+    waved side (a wave begun after the arm was seen at rest: the default onset gate), and
+    after reset() the history is empty (the paper's fix)."""
     with SimWorld(seed=3) as world:
         robot = open_sim_create(world, ir=False, speaker=False, leds=False)
         cam = robot.camera
-        person = Person(
-            world, 2.5, 0.2, math.pi, appearance=Appearance(height_m=1.75), name="user"
-        )
+        person = Person(world, 2.5, 0.2, math.pi, appearance=Appearance(height_m=1.75), name="user")
         pos, _ = cam.pose()  # type: ignore[attr-defined]
         person.look_at(*pos)
         scorer = FaceScorer()
@@ -92,8 +91,18 @@ def test_end_to_end_haar_tracked_wave_on_a_create_camera(classifier: GestureClas
         decided: dict[str, list[str]] = {}
         for side, label in (("left", WAVE_LEFT), ("right", WAVE_RIGHT)):
             rec.reset()
-            person.wave(side, world.now())  # type: ignore[arg-type]
             out = []
+            # the user waits for the glow (the onset gate needs the arm seen at rest):
+            # 0.3 s, the shortest reaction of the p1_demo population
+            for _ in range(9):
+                world.step(steps)
+                frame = cam.latest()
+                assert frame is not None
+                obs = scorer.update(frame)
+                d = rec.update(frame, obs.face)
+                out.append(d.label if d is not None else "-")
+            assert rec.armed
+            person.wave(side, world.now())  # type: ignore[arg-type]
             for _ in range(40):
                 world.step(steps)
                 frame = cam.latest()
@@ -106,10 +115,12 @@ def test_end_to_end_haar_tracked_wave_on_a_create_camera(classifier: GestureClas
             person.stop_waving(world.now())
             world.run_for(0.6)
         for label, out in decided.items():
-            assert out[:30] == ["-"] * 30  # no decision before the 1 s window is full
+            # no decision before the 1 s window is full (it starts at the arm's rest)
+            first = next(i for i, v in enumerate(out) if v != "-")
+            assert first >= 30, (label, out)
             final = out[-8:]
             assert final.count(label) >= 6, (label, out)
-            assert all(v in (label, NONE) for v in out[30:]), (label, out)
+            assert all(v in (label, NONE) for v in out[first:]), (label, " ".join(out))
         rec.reset()
         assert rec.features.available == 0
         assert np.isfinite(obs.face.size)

@@ -10,7 +10,7 @@ import numpy.typing as npt
 import pytest
 
 from hwbridge.errors import ConfigError
-from hwbridge.perception.gesture import GestureClassifier, GestureRecognizer
+from hwbridge.perception.gesture import WAVE_LEFT, WAVE_RIGHT, GestureClassifier, GestureRecognizer
 from hwbridge.perception.onset import OnsetGate
 
 FACE = (300.0, 120.0, 40.0, 40.0)  # x, y, w, h in 640x480 frame pixels
@@ -103,3 +103,47 @@ def test_a_wave_begun_after_election_is_decided_as_without_the_gate(
     assert rec.armed and b is not None
     rec.reset()
     assert not rec.armed and rec.features.available == 0
+
+
+@pytest.mark.render
+def test_rendered_wave_in_progress_at_election_is_skipped_then_a_new_one_taken(
+    classifier: GestureClassifier,
+) -> None:
+    """A sim user 2.5 m in front of a sim Create's camera, Haar-tracked: listening starts
+    while the user waves (the previous command's tail); the gated recogniser decides
+    nothing, the ungated one takes the tail; once the arm is down and still, a new wave is
+    decided by the gated one."""
+    from hwbridge.perception.face import FaceScorer
+    from hwbridge.sim.person import Appearance, Person
+    from hwbridge.sim.robot import open_sim_create
+    from hwbridge.sim.world import SimWorld
+
+    with SimWorld(seed=3) as world:
+        robot = open_sim_create(world, ir=False, speaker=False, leds=False)
+        cam = robot.camera
+        person = Person(world, 2.5, 0.2, math.pi, appearance=Appearance(height_m=1.75), name="user")
+        person.look_at(*cam.pose()[0])  # type: ignore[attr-defined]
+        scorer = FaceScorer()
+        steps = round(1 / (30 * world.dt))
+        gated = GestureRecognizer(classifier)
+        ungated = GestureRecognizer(classifier, onset_gate=None)
+
+        def tick() -> tuple[str, str]:
+            world.step(steps)
+            frame = cam.latest()
+            assert frame is not None
+            face = scorer.update(frame).face
+            a, b = gated.update(frame, face), ungated.update(frame, face)
+            return (a.label if a else "-", b.label if b else "-")
+
+        person.wave("left", world.now())
+        world.run_for(0.5)
+        tail = [tick() for _ in range(40)]  # elected 0.5 s into the wave
+        assert [a for a, _ in tail] == ["-"] * 40 and not gated.armed
+        assert [b for _, b in tail].count(WAVE_LEFT) >= 3, tail  # the error the gate stops
+        person.stop_waving(world.now())
+        rest = [tick() for _ in range(24)]  # the arm lowers (0.5 s), then rests
+        assert gated.armed and [a for a, _ in rest] == ["-"] * 24
+        person.wave("right", world.now())
+        fresh = [tick()[0] for _ in range(45)]
+        assert fresh.count(WAVE_RIGHT) >= 6 and WAVE_LEFT not in fresh, fresh
