@@ -31,6 +31,8 @@ from hwbridge.sim.person import Appearance, Person
 from hwbridge.sim.world import SimWorld
 
 ROOT = Path(__file__).resolve().parents[2]
+#: The user's reaction to the glow, s (the shortest of the p1_demo population).
+REACTION_S = 0.3
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -90,6 +92,7 @@ def test_three_brains_elect_over_zenoh_and_the_looked_at_robot_takes_a_wave() ->
             return out
 
         glowed_at: float | None = None
+        wave_due: float | None = None
         start_pose = hils[target].true_pose()
         moved = False
         t_end = time.monotonic() + 45.0
@@ -104,6 +107,10 @@ def test_three_brains_elect_over_zenoh_and_the_looked_at_robot_takes_a_wave() ->
             if glowed_at is None and lit:
                 assert lit == [target], f"robot {lit} glows, the user looks at {target}"
                 glowed_at = time.monotonic()
+                wave_due = world.now() + REACTION_S
+            if wave_due is not None and not wave and world.now() >= wave_due:
+                # the user waves once it glows, after a reaction time (the onset gate
+                # takes only a wave begun after the arm was seen at rest)
                 now = world.now()
                 wt.call(lambda now=now: person.wave("left", now, frequency_hz=1.5))
                 wave.update(side="left", start=now)
