@@ -28,6 +28,10 @@ default), so the harness's success rate is the paper's per-task rate. A task aft
 first starts with its *lead-in*: the participant's previous task replayed (same robot and
 zone, unscored) up to the moment that robot drives off, so the impatient hand-over from
 the previous robot, which caused the paper's three errors, is part of every task.
+``onset_gate`` (default on) gives every robot's perception the wave-onset gate
+(:class:`~hwbridge.perception.onset.OnsetGate`: a robot takes only a wave begun after it
+saw the arm at rest since its election); ``-p onset_gate=false`` reproduces the runs
+before it.
 
 **The simulated user** is a :class:`~hwbridge.sim.person.Person` scripted in sim time: it
 looks toward the chosen robot's camera (with gaze noise); when that robot glows (its LEDs,
