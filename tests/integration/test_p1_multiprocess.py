@@ -33,6 +33,8 @@ from hwbridge.sim.world import SimWorld
 ROOT = Path(__file__).resolve().parents[2]
 #: The user's reaction to the glow, s (the shortest of the p1_demo population).
 REACTION_S = 0.3
+#: Waving this long with no command taken, the user stops and waves again, s.
+RETRY_S = 6.0
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -108,6 +110,13 @@ def test_three_brains_elect_over_zenoh_and_the_looked_at_robot_takes_a_wave() ->
                 assert lit == [target], f"robot {lit} glows, the user looks at {target}"
                 glowed_at = time.monotonic()
                 wave_due = world.now() + REACTION_S
+            if wave and world.now() - float(wave["start"]) > RETRY_S:  # type: ignore[arg-type]
+                # no command taken (the election moved during the wave): like the p1_demo
+                # users, lower the arm and wave again
+                now = world.now()
+                wt.call(lambda now=now: person.stop_waving(now))
+                wave.clear()
+                wave_due = now + 1.0
             if wave_due is not None and not wave and world.now() >= wave_due:
                 # the user waves once it glows, after a reaction time (the onset gate
                 # takes only a wave begun after the arm was seen at rest)
