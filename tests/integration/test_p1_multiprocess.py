@@ -31,6 +31,10 @@ from hwbridge.sim.person import Appearance, Person
 from hwbridge.sim.world import SimWorld
 
 ROOT = Path(__file__).resolve().parents[2]
+#: The user's reaction to the glow, s (the shortest of the p1_demo population).
+REACTION_S = 0.3
+#: Waving this long with no command taken, the user stops and waves again, s.
+RETRY_S = 6.0
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -90,6 +94,7 @@ def test_three_brains_elect_over_zenoh_and_the_looked_at_robot_takes_a_wave() ->
             return out
 
         glowed_at: float | None = None
+        wave_due: float | None = None
         start_pose = hils[target].true_pose()
         moved = False
         t_end = time.monotonic() + 45.0
@@ -104,6 +109,17 @@ def test_three_brains_elect_over_zenoh_and_the_looked_at_robot_takes_a_wave() ->
             if glowed_at is None and lit:
                 assert lit == [target], f"robot {lit} glows, the user looks at {target}"
                 glowed_at = time.monotonic()
+                wave_due = world.now() + REACTION_S
+            if wave and world.now() - float(wave["start"]) > RETRY_S:  # type: ignore[arg-type]
+                # no command taken (the election moved during the wave): like the p1_demo
+                # users, lower the arm and wave again
+                now = world.now()
+                wt.call(lambda now=now: person.stop_waving(now))
+                wave.clear()
+                wave_due = now + 1.0
+            if wave_due is not None and not wave and world.now() >= wave_due:
+                # the user waves once it glows, after a reaction time (the onset gate
+                # takes only a wave begun after the arm was seen at rest)
                 now = world.now()
                 wt.call(lambda now=now: person.wave("left", now, frequency_hz=1.5))
                 wave.update(side="left", start=now)

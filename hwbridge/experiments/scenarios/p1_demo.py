@@ -28,6 +28,10 @@ default), so the harness's success rate is the paper's per-task rate. A task aft
 first starts with its *lead-in*: the participant's previous task replayed (same robot and
 zone, unscored) up to the moment that robot drives off, so the impatient hand-over from
 the previous robot, which caused the paper's three errors, is part of every task.
+``onset_gate`` (default on) gives every robot's perception the wave-onset gate
+(:class:`~hwbridge.perception.onset.OnsetGate`: a robot takes only a wave begun after it
+saw the arm at rest since its election); ``-p onset_gate=false`` reproduces the runs
+before it.
 
 **The simulated user** is a :class:`~hwbridge.sim.person.Person` scripted in sim time: it
 looks toward the chosen robot's camera (with gaze noise); when that robot glows (its LEDs,
@@ -507,6 +511,7 @@ class P1Demo(Scenario):
         "arm_down_max_s": 1.5,
         "impatient_p": 0.3,
         "impatient_gap_s": 0.5,
+        "onset_gate": True,
         "patience_s": 3.0,
         "task_timeout_s": 25.0,
         "drive_timeout_s": 25.0,
@@ -615,10 +620,14 @@ class P1Demo(Scenario):
         return setup
 
     def _perception(self, setup: Setup, ctx: TrialContext, i: int, director: _Director) -> Any:
+        from hwbridge.perception.onset import OnsetGate
+
+        gate = OnsetGate() if ctx.bool_param("onset_gate") else None
         if ctx.param("perception") == "rendered":
             from hwbridge.behaviours.select_and_command import RenderedPerception
+            from hwbridge.perception.gesture import GestureRecognizer
 
-            return RenderedPerception()
+            return RenderedPerception(recognizer=GestureRecognizer(onset_gate=gate))
         from hwbridge.perception.p1_modelled import (
             ModelledPerception,
             P1PerceptionModel,
@@ -665,7 +674,7 @@ class P1Demo(Scenario):
             return out
 
         rng = np.random.default_rng([ctx.root_seed, 0xF0, ctx.index, i])
-        return ModelledPerception(model, view, rng)
+        return ModelledPerception(model, view, rng, onset_gate=gate)
 
     def _pose_source(self, setup: Setup, ctx: TrialContext, i: int, robot: Robot) -> Any:
         """Robot ``i``'s map pose source: the marker localiser (observations rendered or
