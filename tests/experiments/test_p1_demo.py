@@ -127,3 +127,24 @@ def test_marker_localisation_stays_on_the_truth_where_dead_reckoning_drifts() ->
     assert fused.metrics["arrival_error_m"] < 0.06
     assert dead.metrics["arrival_error_m"] > 0.12
     assert fused.metrics["arrival_error_max_m"] < 0.08
+
+
+def test_an_impatient_user_lowers_the_arm_after_turning_to_the_next_robot() -> None:
+    """The impatient participant turns to the next robot as soon as the commanded one drives
+    off, its arm still up; the arm still comes down ``arm_down_s`` after the command (here
+    at most 0.3 s), before the next robot can glow and be waved at (the reaction alone is
+    >= 0.3 s). It used to stay up, waving the old command at the next robot."""
+    sc = get_scenario("p1_demo")
+    params = {**NEAR, "tasks_per_participant": 2, "impatient_p": 1.0, "arm_down_max_s": 0.3}
+    r = sc.execute(sc.context(1, 5, params={**params, "timeout_s": 20.0}))
+    assert r.status != "error", r.error
+    assert r.metrics["lead_in_commands"] >= 1.0
+    sel = r.traces["selection"]
+    t = np.asarray(sel.column("t_s"))
+    cmd = np.asarray(sel.column("last_command_robot"))
+    wave = np.asarray(sel.column("wave_side"))
+    first_cmd = int(np.argmax(cmd > 0))  # the lead-in's command was seen at this tick
+    assert cmd[first_cmd] > 0
+    after = (t > t[first_cmd]) & (t <= t[first_cmd] + 0.3 + 0.2)
+    assert after.any()
+    assert (wave[after] == 0.0).any(), list(zip(t[after], wave[after], strict=True))

@@ -272,6 +272,10 @@ class _Director:
         self.t_next = 0.5
         self.wave_side: str | None = None
         self.wave_start: float | None = None
+        #: when the arm comes down after a command was taken (the user saw the robot drive
+        #: off); kept across legs, so an impatient user who has already turned to the next
+        #: robot still lowers it
+        self.arm_down_at: float | None = None
         self.nobody_since: float | None = None
         self.tie_open = False
         self.done = False
@@ -345,6 +349,9 @@ class _Director:
                 1.0 if self.wave_side == "left" else (2.0 if self.wave_side == "right" else 0.0),
             )
         )
+        if self.wave_side is not None and self.arm_down_at is not None and now >= self.arm_down_at:
+            person.stop_waving(now)
+            self.wave_side, self.arm_down_at = None, None
         if self.state == "gap":
             # the user waits for the chosen robot to be back (a task may pick the robot
             # that is still executing the previous command)
@@ -359,10 +366,13 @@ class _Director:
             return
         if leg.commands:
             t_cmd = leg.commands[0][0]
-            # the user sees a robot drive off: the arm comes down after arm_down_s
-            if self.wave_side is not None and now >= t_cmd + self.part.arm_down_s:
-                person.stop_waving(now)
-                self.wave_side = None
+            # the user sees a robot drive off: the arm comes down after arm_down_s (above,
+            # on every tick from now on, whichever robot the user turns to meanwhile)
+            if self.wave_side is not None and self.arm_down_at is None:
+                self.arm_down_at = t_cmd + self.part.arm_down_s
+                if now >= self.arm_down_at:
+                    person.stop_waving(now)
+                    self.wave_side, self.arm_down_at = None, None
             if self.state != "handing_over":
                 self.state = "handing_over"
                 leg.done_s = t_cmd
@@ -399,6 +409,7 @@ class _Director:
             side = "left" if leg.zone == "red" else "right"
             person.wave(side, now, frequency_hz=self.part.wave_hz)
             self.wave_side, self.wave_start = side, now
+            self.arm_down_at = None
             self.state = "waving"
             return
         if self.state == "waving" and now - (self.wave_start or now) > 6.0:
