@@ -391,13 +391,7 @@ def measure_sound(
             seen = 0
             while seen < windows:
                 brg = float(rng.uniform(-math.radians(80), math.radians(80)))
-                person.set_pose(3.0 * math.cos(brg), 3.0 * math.sin(brg), brg + math.pi)
-                while mic.localization_count == last or mic.latest() is None:
-                    world.step()
-                last = mic.localization_count
-                # the window just analysed ended at this step, with the person where it is
-                src = mic.latest()
-                assert src is not None
+                src, last = _next_window(world, mic, person, brg, last)
                 seen += 1
                 if snr is None:
                     fp += bool(src.sources)
@@ -430,6 +424,20 @@ def measure_sound(
     }
 
 
+def _next_window(
+    world: Any, mic: Any, person: Any, bearing_rad: float, last: int
+) -> tuple[Any, int]:
+    """Put the talker 3 m from the array at ``bearing_rad``, facing it, and step the world
+    until the array has finished a localisation window after window ``last``: that window's
+    result (it ended at this step, with the talker where she is) and its count."""
+    person.set_pose(3.0 * math.cos(bearing_rad), 3.0 * math.sin(bearing_rad), bearing_rad + math.pi)
+    while mic.localization_count == last or mic.latest() is None:
+        world.step()
+    src = mic.latest()
+    assert src is not None
+    return src, int(mic.localization_count)
+
+
 def _measure_behind(windows: int, seed: int, snr_db: float) -> dict[str, Any]:
     """A talker 3 m behind the array (azimuth 100-260 deg): windows reported nearer her true
     azimuth or nearer her mirror image about the array's axis (y: ``pi - az``), within
@@ -448,12 +456,7 @@ def _measure_behind(windows: int, seed: int, snr_db: float) -> dict[str, Any]:
         last = -1
         for _ in range(windows):
             brg = wrap_angle(math.pi + float(rng.uniform(-math.radians(80), math.radians(80))))
-            person.set_pose(3.0 * math.cos(brg), 3.0 * math.sin(brg), brg + math.pi)
-            while mic.localization_count == last or mic.latest() is None:
-                world.step()
-            last = mic.localization_count
-            src = mic.latest()
-            assert src is not None
+            src, last = _next_window(world, mic, person, brg, last)
             if not src.sources:
                 continue
             heard += 1
