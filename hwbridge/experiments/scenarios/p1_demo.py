@@ -252,6 +252,10 @@ class _Leg:
     done_s: float = math.nan  # the target drove off with a command (or gave up)
 
 
+#: How long the simulated person's arm takes to come down (``Person.wave``: 0.5 s), s.
+_ARM_LOWER_S = 0.5
+
+
 class _Director:
     """The user's script and the fleet's lock-step, run first at every control tick."""
 
@@ -276,6 +280,8 @@ class _Director:
         #: off); kept across legs, so an impatient user who has already turned to the next
         #: robot still lowers it
         self.arm_down_at: float | None = None
+        #: when the arm last lowered is down (sim s)
+        self.arm_rest_at = -math.inf
         self.nobody_since: float | None = None
         self.tie_open = False
         self.done = False
@@ -350,7 +356,7 @@ class _Director:
             )
         )
         if self.wave_side is not None and self.arm_down_at is not None and now >= self.arm_down_at:
-            person.stop_waving(now)
+            self._lower_arm(person, now)
             self.wave_side, self.arm_down_at = None, None
         if self.state == "gap":
             # the user waits for the chosen robot to be back (a task may pick the robot
@@ -371,7 +377,7 @@ class _Director:
             if self.wave_side is not None and self.arm_down_at is None:
                 self.arm_down_at = t_cmd + self.part.arm_down_s
                 if now >= self.arm_down_at:
-                    person.stop_waving(now)
+                    self._lower_arm(person, now)
                     self.wave_side, self.arm_down_at = None, None
             if self.state != "handing_over":
                 self.state = "handing_over"
@@ -387,7 +393,9 @@ class _Director:
                     leg.ties_resolved += 1
                     self.tie_open = False
                 self.state = "reacting"
-                self.t_next = now + self.part.reaction_s
+                # a user lowering the arm (a retry) reacts once it is down: a wave does not
+                # restart halfway down
+                self.t_next = max(now, self.arm_rest_at) + self.part.reaction_s
                 return
             if glow:
                 self.nobody_since = None
@@ -414,12 +422,17 @@ class _Director:
             return
         if self.state == "waving" and now - (self.wave_start or now) > 6.0:
             # the robot did not take the command in 6 s: lower the arm, look again
-            person.stop_waving(now)
+            self._lower_arm(person, now)
             self.wave_side = None
             self.state = "looking"
             self.nobody_since = now
             leg.relooks += 1
             self.look(now)
+
+    def _lower_arm(self, person: Any, now: float) -> None:
+        """The user lowers the waving arm (over :data:`_ARM_LOWER_S`, the person model's)."""
+        person.stop_waving(now)
+        self.arm_rest_at = now + _ARM_LOWER_S
 
     def _end_leg(self, now: float) -> None:
         leg = self.leg
